@@ -1,0 +1,33 @@
+# One command sets up and runs the main job; one sets up and runs every test (see README).
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: setup train test test-fast bench lint clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test,bench,sweep]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+train: $(STAMP)  ## the main job: PER-MADDPG with the default (paper) config
+	$(VENV)/bin/flock-train $(ARGS)
+
+test: $(STAMP)  ## every test, unit and integration (what CI runs)
+	$(PY) -m pytest -q
+
+test-fast: $(STAMP)  ## unit tests only
+	$(PY) -m pytest -q -m "not integration"
+
+bench: $(STAMP)
+	$(PY) benchmarks/bench_env.py
+	$(PY) benchmarks/bench_replay.py
+	$(PY) benchmarks/bench_maddpg_update.py
+	$(PY) benchmarks/train_throughput.py
+
+clean:
+	rm -rf $(VENV) outputs multirun .pytest_cache

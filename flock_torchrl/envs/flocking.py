@@ -1,0 +1,325 @@
+"""The paper's flocking task as a vectorized TorchRL environment."""
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from flock_torchrl.envs.config import FlockingConfig
+from flock_torchrl.envs.dynamics import confine_robots, integrate_robots, move_obstacles, planar_norm
+from flock_torchrl.envs.perception import (
+    build_observation,
+    communication_graph,
+    observation_dim,
+    other_pair_index,
+    pairwise_offsets,
+    shared_perception,
+)
+from flock_torchrl.envs.rewards import reward_terms, weighted_reward
+from flock_torchrl.envs.spawn import draw_obstacles, draw_targets, start_positions
+
+logger = logging.getLogger(__name__)
+
+REWARD_TERM_KEYS = ("reward_goal", "reward_separation", "reward_cohesion", "reward_obstacle", "reward_smooth")
+STATE_KEYS = ("robot_pos", "robot_vel", "obstacle_pos", "obstacle_vel", "target_pos")
+
+
+class FlockingEnv(EnvBase):
+    """Multi-robot flocking (paper §III, §V.A) as a batched :class:`~torchrl.envs.EnvBase`.
+
+    ``num_envs`` independent arenas are stepped together in the same tensor operations. Robots form the
+    agent group ``"agents"`` of shape ``[B, N]``; ``done`` / ``terminated`` / ``truncated`` live at the root
+    with shape ``[B, 1]``; episodes end by truncation after ``max_steps`` steps. The true state is reported
+    under ``"state"`` and the unweighted reward terms under ``("agents", "info")``.
+
+    Args:
+        num_envs: batch size B.
+        scenario: ``"free"``, ``"static"`` or ``"dynamic"`` (overrides ``config.scenario``).
+        seed: seed of the env's own generator (``None`` draws one from torch's global RNG).
+        device: torch device of every tensor.
+        config: a :class:`FlockingConfig`; keyword ``overrides`` (e.g. ``n_robots=5``) replace its fields.
+        validate_actions: raise on non-finite actions (one device sync per step).
+
+    Examples:
+        >>> from flock_torchrl.envs import FlockingEnv
+        >>> env = FlockingEnv(num_envs=4, scenario="static", seed=0)
+        >>> td = env.rollout(60)
+        >>> td["agents", "observation"].shape
+        torch.Size([4, 60, 3, 39])
+        >>> td["next", "agents", "reward"].shape
+        torch.Size([4, 60, 3, 1])
+        >>> bool(td["next", "truncated"][:, -1].all())
+        True
+    """
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        scenario: str | None = None,
+        seed: int | None = None,
+        device: torch.device | str = "cpu",
+        config: FlockingConfig | None = None,
+        validate_actions: bool = True,
+        **overrides: Any,
+    ) -> None:
+        if not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        config = config or FlockingConfig()
+        if scenario is not None:
+            overrides["scenario"] = scenario
+        unknown = set(overrides) - set(FlockingConfig.__dataclass_fields__)
+        if unknown:
+            raise TypeError(f"unknown FlockingEnv option(s) {sorted(unknown)}")
+        self.config = config.replace(**overrides) if overrides else config.validate()
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self.num_envs = num_envs
+        self.n_robots = self.config.n_robots
+        self.n_obstacles = self.config.num_obstacles
+        self.validate_actions = validate_actions
+        self._dtype = torch.get_default_dtype()
+        self._others = other_pair_index(self.n_robots, self.device)
+        self._not_self = ~torch.eye(self.n_robots, dtype=torch.bool, device=self.device).unsqueeze(-1)
+        self._other_mask = self._not_self.to(self._dtype)
+        self._starts = start_positions(self.config, self.device, self._dtype)
+        self._make_specs()
+        self._allocate_state()
+        self.rng = torch.Generator(device=self.device)
+        self.set_seed(int(torch.empty((), dtype=torch.int64).random_().item()) if seed is None else seed)
+
+    # ------------------------------------------------------------------ specs
+    def _make_specs(self) -> None:
+        b, n, m, dev = self.num_envs, self.n_robots, self.n_obstacles, self.device
+        force = self.config.max_force
+        obs_dim = observation_dim(n, m)
+        info = Composite(
+            {key: Unbounded(shape=(b, n, 1), device=dev) for key in REWARD_TERM_KEYS}, shape=(b, n), device=dev
+        )
+        agents_obs = Composite(
+            observation=Unbounded(shape=(b, n, obs_dim), device=dev), info=info, shape=(b, n), device=dev
+        )
+        state = Composite(
+            robot_pos=Unbounded(shape=(b, n, 2), device=dev),
+            robot_vel=Unbounded(shape=(b, n, 2), device=dev),
+            obstacle_pos=Unbounded(shape=(b, m, 2), device=dev),
+            obstacle_vel=Unbounded(shape=(b, m, 2), device=dev),
+            target_pos=Unbounded(shape=(b, 2), device=dev),
+            step_count=Unbounded(shape=(b, 1), dtype=torch.int64, device=dev),
+            shape=(b,),
+            device=dev,
+        )
+        self.observation_spec = Composite(agents=agents_obs, state=state, shape=(b,), device=dev)
+        self.action_spec = Composite(
+            agents=Composite(
+                action=Bounded(low=-force, high=force, shape=(b, n, 2), device=dev), shape=(b, n), device=dev
+            ),
+            shape=(b,),
+            device=dev,
+        )
+        self.reward_spec = Composite(
+            agents=Composite(reward=Unbounded(shape=(b, n, 1), device=dev), shape=(b, n), device=dev),
+            shape=(b,),
+            device=dev,
+        )
+        flag = Categorical(n=2, shape=(b, 1), dtype=torch.bool, device=dev)
+        self.done_spec = Composite(done=flag, terminated=flag.clone(), truncated=flag.clone(), shape=(b,), device=dev)
+
+    def _allocate_state(self) -> None:
+        # Env-last layout [K, 2, B] (env axis innermost): see flock_torchrl.envs.dynamics.
+        b, n, m, dev, dt = self.num_envs, self.n_robots, self.n_obstacles, self.device, self._dtype
+        self._pos = torch.zeros(n, 2, b, device=dev, dtype=dt)
+        self._vel = torch.zeros(n, 2, b, device=dev, dtype=dt)
+        self._obstacle_pos = torch.zeros(m, 2, b, device=dev, dtype=dt)
+        self._obstacle_vel = torch.zeros(m, 2, b, device=dev, dtype=dt)
+        self._target = torch.zeros(1, 2, b, device=dev, dtype=dt)
+        self._steps = torch.zeros(b, 1, device=dev, dtype=torch.int64)
+        self._info = {key: torch.zeros(b, n, 1, device=dev, dtype=dt) for key in REWARD_TERM_KEYS}
+        self._refresh_public_world()
+
+    # ------------------------------------------------------------------ seeding
+    def _set_seed(self, seed: int | None) -> None:
+        self.rng.manual_seed(int(seed) if seed is not None else 0)
+
+    # ------------------------------------------------------------------ reset / step
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        if mask is None:
+            idx = torch.arange(self.num_envs, device=self.device)
+        else:
+            idx = mask.reshape(self.num_envs).nonzero().squeeze(-1)
+        if idx.numel():
+            self._respawn(idx)
+        geometry = self._geometry()
+        flags = torch.zeros(self.num_envs, 1, dtype=torch.bool, device=self.device)
+        return self._output(geometry, flags, flags, reward=None)
+
+    def _respawn(self, idx: torch.Tensor) -> None:
+        """Draws new episodes for the envs in ``idx``; out of place, so earlier outputs never change."""
+        count, cfg = idx.numel(), self.config
+        targets = draw_targets(count, cfg, self.rng, self.device, self._dtype)
+        obstacle_pos, obstacle_vel = draw_obstacles(count, self._starts, targets, cfg, self.rng)
+        self._pos = _assign_envs(self._pos, idx, self._starts.unsqueeze(-1))
+        self._vel = _assign_envs(self._vel, idx, 0.0)
+        self._target = _assign_envs(self._target, idx, targets.T.unsqueeze(0))
+        self._obstacle_pos = _assign_envs(self._obstacle_pos, idx, obstacle_pos.permute(1, 2, 0))
+        self._obstacle_vel = _assign_envs(self._obstacle_vel, idx, obstacle_vel.permute(1, 2, 0))
+        self._steps = self._steps.index_put((idx,), torch.zeros((), dtype=torch.int64, device=self.device))
+        zero = torch.zeros((), dtype=self._dtype, device=self.device)
+        self._info = {key: value.index_put((idx,), zero) for key, value in self._info.items()}
+        self._refresh_public_world()
+
+    def _refresh_public_world(self) -> None:
+        # Obstacles and targets change only at resets (and every step for moving obstacles): their public
+        # [B, K, 2] copies are made then, not on every step. They are never modified in place.
+        self._public_world = {
+            "obstacle_pos": _public(self._obstacle_pos),
+            "obstacle_vel": _public(self._obstacle_vel),
+            "target_pos": _public(self._target).squeeze(1),
+        }
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get(("agents", "action"))
+        self._check_action(action)
+        cfg = self.config
+        vel_before = self._vel
+        pos, vel = integrate_robots(
+            self._pos, vel_before, action.to(self._dtype).permute(1, 2, 0),
+            mass=cfg.robot_mass, dt=cfg.dt, max_accel=cfg.max_accel, max_speed=cfg.max_speed,
+        )
+        self._pos, self._vel = confine_robots(pos, vel, cfg.arena_half_size, cfg.wall_zero_velocity)
+        if cfg.dynamic_obstacles and self.n_obstacles:
+            self._obstacle_pos, self._obstacle_vel = move_obstacles(
+                self._obstacle_pos, self._obstacle_vel, cfg.dt, cfg.arena_half_size
+            )
+            self._refresh_public_world()
+        self._steps = self._steps + 1
+        geometry = self._geometry()
+        terms = reward_terms(
+            cfg, geometry["dist_to_target"], geometry["robot_dist"], self._other_mask,
+            geometry["obstacle_dist"], vel_before, self._vel,
+        )
+        self._info = {key: value.T.unsqueeze(-1) for key, value in terms.items()}
+        reward = weighted_reward(terms, cfg.reward).T.unsqueeze(-1)
+        truncated = self._steps >= cfg.max_steps
+        return self._output(geometry, torch.zeros_like(truncated), truncated, reward=reward)
+
+    # ------------------------------------------------------------------ helpers
+    def _check_action(self, action: torch.Tensor) -> None:
+        expected = (self.num_envs, self.n_robots, 2)
+        if tuple(action.shape) != expected:
+            raise ValueError(f"action ('agents', 'action') must have shape {list(expected)}, got {list(action.shape)}")
+        if self.validate_actions:
+            if not bool(torch.isfinite(action).all()):
+                bad = (~torch.isfinite(action).flatten(1).all(1)).nonzero().squeeze(-1).tolist()
+                raise ValueError(f"non-finite (NaN or inf) action in env(s) {bad}")
+
+    def _geometry(self) -> dict[str, torch.Tensor]:
+        robot_offsets = pairwise_offsets(self._pos, self._pos)
+        obstacle_offsets = pairwise_offsets(self._pos, self._obstacle_pos)
+        target_offsets = self._target - self._pos
+        return {
+            "target_offsets": target_offsets,
+            "robot_offsets": robot_offsets,
+            "obstacle_offsets": obstacle_offsets,
+            "robot_dist": planar_norm(robot_offsets),
+            "obstacle_dist": planar_norm(obstacle_offsets),
+            "dist_to_target": planar_norm(target_offsets),
+        }
+
+    def _observation(self, geometry: dict[str, torch.Tensor]) -> torch.Tensor:
+        cfg = self.config
+        adjacency = communication_graph(geometry["robot_dist"], cfg.rho_c, self._not_self)
+        seen = shared_perception(adjacency, geometry["obstacle_dist"], cfg.rho_p)
+        return build_observation(
+            self._pos, self._vel, geometry["target_offsets"], geometry["robot_offsets"],
+            geometry["obstacle_offsets"], self._obstacle_vel, seen, self._others,
+        )
+
+    def _output(
+        self,
+        geometry: dict[str, torch.Tensor],
+        terminated: torch.Tensor,
+        truncated: torch.Tensor,
+        reward: torch.Tensor | None,
+    ) -> TensorDictBase:
+        b, n = self.num_envs, self.n_robots
+        agents: dict[str, Any] = {"observation": self._observation(geometry), "info": dict(self._info)}
+        if reward is not None:
+            agents["reward"] = reward
+        source = {
+            "agents": TensorDict(agents, batch_size=(b, n), device=self.device),
+            "state": {
+                "robot_pos": _public(self._pos),
+                "robot_vel": _public(self._vel),
+                **self._public_world,
+                "step_count": self._steps,
+            },
+            "done": terminated | truncated,
+            "terminated": terminated,
+            "truncated": truncated,
+        }
+        return TensorDict(source, batch_size=(b,), device=self.device)
+
+    # ------------------------------------------------------------------ public state access
+    def set_state(self, **state: torch.Tensor) -> TensorDictBase:
+        """Overwrites parts of the true state and returns the resulting observation tensordict.
+
+        Keys are those of ``("state", ...)``: ``robot_pos`` / ``robot_vel`` ``[B, N, 2]``, ``obstacle_pos`` /
+        ``obstacle_vel`` ``[B, M, 2]``, ``target_pos`` ``[B, 2]``, ``step_count`` ``[B, 1]``. Useful to replay a
+        recorded state, to build hand-made test cases, or to start episodes from a custom formation.
+
+        Examples:
+            >>> env = FlockingEnv(num_envs=1, scenario="free", seed=0)
+            >>> _ = env.reset()
+            >>> td = env.set_state(robot_pos=torch.tensor([[[0.0, 0.0], [0.1, 0.0], [0.0, 0.1]]]))
+            >>> td["state", "robot_pos"][0, 1].tolist()
+            [0.10000000149011612, 0.0]
+        """
+        layout = {"robot_pos": "_pos", "robot_vel": "_vel", "obstacle_pos": "_obstacle_pos",
+                  "obstacle_vel": "_obstacle_vel", "target_pos": "_target"}
+        for key, value in state.items():
+            if key == "step_count":
+                self._steps = value.to(device=self.device, dtype=torch.int64).reshape(self.num_envs, 1).clone()
+                continue
+            if key not in layout:
+                raise KeyError(f"unknown state key {key!r}; expected one of {sorted([*layout, 'step_count'])}")
+            current = getattr(self, layout[key])
+            value = torch.as_tensor(value, device=self.device, dtype=self._dtype)
+            if key == "target_pos":
+                value = value.unsqueeze(1)
+            expected = (self.num_envs, current.shape[0], 2)
+            if tuple(value.shape) != expected:
+                raise ValueError(f"state {key!r} must have shape {list(expected)}, got {list(value.shape)}")
+            setattr(self, layout[key], value.permute(1, 2, 0).contiguous())
+        self._refresh_public_world()
+        flags = torch.zeros(self.num_envs, 1, dtype=torch.bool, device=self.device)
+        return self._output(self._geometry(), flags, flags, reward=None)
+
+    # ------------------------------------------------------------------ public state views
+    @property
+    def robot_pos(self) -> torch.Tensor:
+        """True robot positions ``[B, N, 2]`` (a view of the current state)."""
+        return _public(self._pos)
+
+    @property
+    def robot_vel(self) -> torch.Tensor:
+        """True robot velocities ``[B, N, 2]``."""
+        return _public(self._vel)
+
+
+def _public(env_last: torch.Tensor) -> torch.Tensor:
+    """``[K, 2, B]`` -> ``[B, K, 2]`` contiguous, so that handed-out state never aliases internal buffers."""
+    k, _, b = env_last.shape
+    return env_last.reshape(2 * k, b).t().contiguous().reshape(b, k, 2)
+
+
+def _assign_envs(planar: torch.Tensor, idx: torch.Tensor, value: torch.Tensor | float) -> torch.Tensor:
+    """Copy of an env-last ``[..., B]`` tensor with the env columns ``idx`` replaced by ``value``."""
+    out = planar.clone()
+    out[..., idx] = value
+    return out

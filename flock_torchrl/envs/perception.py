@@ -1,0 +1,84 @@
+"""What robots know: distances, the communication graph, shared perception (Fig. 2), observations.
+
+Inputs are env-last tensors ``[K, 2, B]`` (see :mod:`flock_torchrl.envs.dynamics`); pairwise offsets are
+``[N, K, 2, B]`` and pairwise distances ``[N, K, B]``, robot i first. Only :func:`build_observation`
+returns the public ``[B, N, obs_dim]`` layout.
+"""
+from __future__ import annotations
+
+import torch
+
+
+def pairwise_offsets(src: torch.Tensor, dst: torch.Tensor) -> torch.Tensor:
+    """``out[i, k] = dst[k] - src[i]`` for env-last ``src`` ``[N, 2, B]`` and ``dst`` ``[K, 2, B]``."""
+    return dst.unsqueeze(0) - src.unsqueeze(1)
+
+
+def communication_graph(robot_dist: torch.Tensor, rho_c: float, not_self: torch.Tensor | None = None) -> torch.Tensor:
+    """Adjacency ``[N, N, B]`` of the undirected graph with an edge where ``‖p_i - p_j‖ ≤ ρ_c`` (no self loops).
+
+    ``not_self`` (``[N, N, 1]`` bool, off-diagonal) may be passed in to avoid rebuilding it every step.
+    """
+    if not_self is None:
+        n = robot_dist.shape[0]
+        not_self = ~torch.eye(n, dtype=torch.bool, device=robot_dist.device).unsqueeze(-1)
+    return (robot_dist <= rho_c) & not_self
+
+
+def shared_perception(adjacency: torch.Tensor, obstacle_dist: torch.Tensor, rho_p: float) -> torch.Tensor:
+    """Which obstacles each robot knows of, ``[N, M, B]`` bool.
+
+    Robot i sees obstacle k if i itself, or any of its communication neighbours, is within ρ_p of k
+    (paper Fig. 2: one hop of communication shares a sensed obstacle's position).
+    """
+    direct = obstacle_dist <= rho_p
+    relayed = (adjacency.unsqueeze(2) & direct.unsqueeze(0)).any(1)
+    return direct | relayed
+
+
+def other_pair_index(n: int, device: torch.device | str) -> torch.Tensor:
+    """Flat indices ``i * N + j`` of the ordered pairs with ``j != i``, grouped by i, j increasing: ``[N (N-1)]``."""
+    idx = torch.arange(n * n, device=device).reshape(n, n)
+    mask = ~torch.eye(n, dtype=torch.bool, device=device)
+    return idx[mask]
+
+
+def build_observation(
+    robot_pos: torch.Tensor,
+    robot_vel: torch.Tensor,
+    target_offsets: torch.Tensor,
+    robot_offsets: torch.Tensor,
+    obstacle_offsets: torch.Tensor,
+    obstacle_vel: torch.Tensor,
+    seen: torch.Tensor,
+    others: torch.Tensor,
+) -> torch.Tensor:
+    """Robot-centric observation ``[B, N, obs_dim]`` from env-last inputs.
+
+    Layout per robot i: own position (2), own velocity (2), target minus own position (2), the other
+    robots' relative positions (2(N-1), j in increasing order, x then y) and relative velocities (2(N-1)),
+    then for every obstacle k its relative position (2), relative velocity (2) and a seen flag (1).
+    Unseen obstacles are all zeros, so an observation never holds what its robot cannot perceive.
+
+    Args:
+        robot_pos, robot_vel, target_offsets: ``[N, 2, B]``.
+        robot_offsets: ``[N, N, 2, B]`` (j minus i).  obstacle_offsets: ``[N, M, 2, B]``.
+        obstacle_vel: ``[M, 2, B]``.  seen: ``[N, M, B]`` bool.  others: :func:`other_pair_index`.
+    """
+    n, _, b = robot_pos.shape
+    rel_vel = pairwise_offsets(robot_vel, robot_vel)
+    other_pos = robot_offsets.reshape(n * n, 2, b).index_select(0, others).reshape(n, -1, b)
+    other_vel = rel_vel.reshape(n * n, 2, b).index_select(0, others).reshape(n, -1, b)
+    seen_f = seen.to(robot_pos.dtype).unsqueeze(2)  # [N, M, 1, B]
+    obstacle_rel_vel = pairwise_offsets(robot_vel, obstacle_vel)
+    obstacle_block = torch.cat([obstacle_offsets * seen_f, obstacle_rel_vel * seen_f, seen_f], dim=2)
+    features = torch.cat(
+        [robot_pos, robot_vel, target_offsets, other_pos, other_vel, obstacle_block.reshape(n, -1, b)], dim=1
+    )  # [N, F, B]
+    # One 2-D transpose to the public layout is the cheapest way back to [B, N, F].
+    return features.reshape(-1, b).t().contiguous().reshape(b, n, -1)
+
+
+def observation_dim(n_robots: int, n_obstacles: int) -> int:
+    """Size of :func:`build_observation`'s last dimension."""
+    return 6 + 4 * (n_robots - 1) + 5 * n_obstacles

@@ -1,0 +1,79 @@
+"""The five reward terms of eq. (13)-(17), computed on the state after a step.
+
+Pairwise inputs have shape ``[N, K, *batch]`` (robot i, other entity k); the terms come out as
+``[N, *batch]``, *unweighted*; :func:`weighted_reward` applies the weights ω of eq. (12).
+"""
+from __future__ import annotations
+
+import torch
+
+from flock_torchrl.envs.config import FlockingConfig, RewardConfig
+from flock_torchrl.envs.dynamics import planar_norm
+
+
+def goal_term(dist_to_target: torch.Tensor, rho_g: float, r_goal: float) -> torch.Tensor:
+    """Eq. (13): ``r_goal`` inside the target radius ρ_g, ``-‖p_i - g‖`` outside."""
+    return torch.where(dist_to_target <= rho_g, r_goal, -dist_to_target)
+
+
+def separation_term(robot_dist: torch.Tensor, other_mask: torch.Tensor, rho_n: float, r_avoid: float) -> torch.Tensor:
+    """Eq. (14) summed over the other robots j: ``r_avoid`` if ``d_ij ≥ ρ_n`` else ``-(ρ_n - d_ij)``."""
+    per_pair = torch.where(robot_dist >= rho_n, r_avoid, robot_dist - rho_n)
+    return (per_pair * other_mask).sum(1)
+
+
+def cohesion_term(robot_dist: torch.Tensor, other_mask: torch.Tensor, rho_c: float, r_comm: float) -> torch.Tensor:
+    """Eq. (15) summed over the other robots j: ``r_comm`` if ``d_ij ≤ ρ_c`` else ``-(d_ij - ρ_c)``."""
+    per_pair = torch.where(robot_dist <= rho_c, r_comm, rho_c - robot_dist)
+    return (per_pair * other_mask).sum(1)
+
+
+def obstacle_term(obstacle_dist: torch.Tensor, rho_o: float, r_obstacle: float) -> torch.Tensor:
+    """Eq. (16) summed over obstacles: ``r_obstacle`` if ``d_ik ≥ ρ_o`` else ``-(ρ_o - d_ik)``."""
+    per_pair = torch.where(obstacle_dist >= rho_o, r_obstacle, obstacle_dist - rho_o)
+    return per_pair.sum(1)
+
+
+def smooth_term(vel_before: torch.Tensor, vel_after: torch.Tensor, min_speed: float) -> torch.Tensor:
+    """Eq. (17): ``-arccos`` of the cosine between ``v^t`` and ``v^{t+1}`` (env-last ``[N, 2, B]``).
+
+    The term is 0 when either speed is below ``min_speed`` (the angle is undefined there).
+    """
+    speed_before = planar_norm(vel_before)
+    speed_after = planar_norm(vel_after)
+    speeds = speed_before * speed_after
+    moving = (speed_before >= min_speed) & (speed_after >= min_speed)
+    dot = (vel_before * vel_after).sum(-2)
+    cosine = (dot / torch.where(moving, speeds, 1.0)).clamp(-1.0, 1.0)
+    return torch.where(moving, -torch.arccos(cosine), 0.0)
+
+
+def reward_terms(
+    config: FlockingConfig,
+    dist_to_target: torch.Tensor,
+    robot_dist: torch.Tensor,
+    other_mask: torch.Tensor,
+    obstacle_dist: torch.Tensor,
+    vel_before: torch.Tensor,
+    vel_after: torch.Tensor,
+) -> dict[str, torch.Tensor]:
+    """All five unweighted terms, keyed as they are reported under ``("agents", "info")``."""
+    r = config.reward
+    return {
+        "reward_goal": goal_term(dist_to_target, config.rho_g, r.r_goal),
+        "reward_separation": separation_term(robot_dist, other_mask, config.rho_n, r.r_avoid),
+        "reward_cohesion": cohesion_term(robot_dist, other_mask, config.rho_c, r.r_comm),
+        "reward_obstacle": obstacle_term(obstacle_dist, config.rho_o, r.r_obstacle),
+        "reward_smooth": smooth_term(vel_before, vel_after, config.smooth_min_speed),
+    }
+
+
+def weighted_reward(terms: dict[str, torch.Tensor], weights: RewardConfig) -> torch.Tensor:
+    """Eq. (12): ``ω_g R^g + ω_s R^s + ω_c R^c + ω_o R^o + ω_p R^p``."""
+    return (
+        weights.w_goal * terms["reward_goal"]
+        + weights.w_separation * terms["reward_separation"]
+        + weights.w_cohesion * terms["reward_cohesion"]
+        + weights.w_obstacle * terms["reward_obstacle"]
+        + weights.w_smooth * terms["reward_smooth"]
+    )

@@ -1,0 +1,314 @@
+"""FlockingEnv: specs, dynamics, rewards, perception, resets, seeding, bad input."""
+import math
+
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs
+
+from flock_torchrl.envs import REWARD_TERM_KEYS, FlockingConfig, FlockingEnv, RewardConfig
+from flock_torchrl.envs.perception import observation_dim
+
+
+def zero_action(env: FlockingEnv) -> torch.Tensor:
+    return torch.zeros(env.num_envs, env.n_robots, 2)
+
+
+def step_with(env: FlockingEnv, action: torch.Tensor):
+    td = env.set_state()  # current observation tensordict
+    td["agents", "action"] = action
+    return env.step(td)["next"]
+
+
+@pytest.mark.parametrize("scenario", ["free", "static", "dynamic"])
+@pytest.mark.parametrize("num_envs", [1, 16])
+def test_check_env_specs(scenario, num_envs):
+    env = FlockingEnv(num_envs=num_envs, scenario=scenario, seed=0)
+    check_env_specs(env)
+
+
+def test_public_contract_shapes():
+    env = FlockingEnv(num_envs=4, scenario="static", seed=0)
+    td = env.rollout(60)
+    assert td["agents", "observation"].shape == (4, 60, 3, observation_dim(3, 5))
+    assert td["agents", "action"].shape == (4, 60, 3, 2)
+    assert td["next", "agents", "reward"].shape == (4, 60, 3, 1)
+    for key in ("done", "terminated", "truncated"):
+        assert td["next", key].shape == (4, 60, 1)
+    assert td["state", "robot_pos"].shape == (4, 60, 3, 2)
+    assert td["state", "obstacle_pos"].shape == (4, 60, 5, 2)
+    assert td["state", "target_pos"].shape == (4, 60, 2)
+    for key in REWARD_TERM_KEYS:
+        assert td["next", "agents", "info", key].shape == (4, 60, 3, 1)
+    spec = env.full_action_spec["agents", "action"]
+    assert float(spec.space.high.max()) == pytest.approx(2.0)
+
+
+def test_episode_truncates_after_60_steps():
+    env = FlockingEnv(num_envs=2, scenario="free", seed=0)
+    td = env.rollout(60)
+    truncated = td["next", "truncated"].squeeze(-1)
+    assert not truncated[:, :-1].any() and truncated[:, -1].all()
+    assert not td["next", "terminated"].any()
+    assert torch.equal(td["next", "done"], td["next", "truncated"])
+
+
+def test_euler_dynamics_clip_acceleration_and_use_old_velocity():
+    env = FlockingEnv(num_envs=1, scenario="free", seed=0, n_robots=1)
+    env.reset()
+    env.set_state(robot_pos=torch.tensor([[[0.0, 0.0]]]), robot_vel=torch.tensor([[[1.0, 0.0]]]))
+    out = step_with(env, torch.tensor([[[3.0, 4.0]]]))  # |a| = 5 is clipped to 2: a = (1.2, 1.6)
+    torch.testing.assert_close(out["state", "robot_pos"][0, 0], torch.tensor([0.1, 0.0]))
+    torch.testing.assert_close(out["state", "robot_vel"][0, 0], torch.tensor([1.12, 0.16]))
+
+
+def test_speed_is_clipped_to_two():
+    env = FlockingEnv(num_envs=1, scenario="free", seed=0, n_robots=1)
+    env.reset()
+    env.set_state(robot_pos=torch.tensor([[[0.0, 0.0]]]), robot_vel=torch.tensor([[[1.95, 0.0]]]))
+    out = step_with(env, torch.tensor([[[2.0, 0.0]]]))
+    torch.testing.assert_close(out["state", "robot_vel"][0, 0], torch.tensor([2.0, 0.0]))
+
+
+def test_wall_clamps_position_and_zeroes_outward_velocity():
+    env = FlockingEnv(num_envs=1, scenario="free", seed=0, n_robots=1)
+    env.reset()
+    env.set_state(robot_pos=torch.tensor([[[0.95, 0.0]]]), robot_vel=torch.tensor([[[1.0, 0.5]]]))
+    out = step_with(env, torch.zeros(1, 1, 2))
+    torch.testing.assert_close(out["state", "robot_pos"][0, 0], torch.tensor([1.0, 0.05]))
+    torch.testing.assert_close(out["state", "robot_vel"][0, 0], torch.tensor([0.0, 0.5]))
+
+
+def test_dynamic_obstacles_bounce_off_walls():
+    env = FlockingEnv(num_envs=1, scenario="dynamic", seed=0, n_obstacles=1)
+    env.reset()
+    env.set_state(obstacle_pos=torch.tensor([[[0.98, 0.0]]]), obstacle_vel=torch.tensor([[[0.5, 0.1]]]))
+    out = step_with(env, zero_action(env))
+    torch.testing.assert_close(out["state", "obstacle_pos"][0, 0], torch.tensor([0.97, 0.01]))
+    torch.testing.assert_close(out["state", "obstacle_vel"][0, 0], torch.tensor([-0.5, 0.1]))
+
+
+def test_static_obstacles_do_not_move():
+    env = FlockingEnv(num_envs=3, scenario="static", seed=0)
+    td = env.rollout(20)
+    assert torch.equal(td["next", "state", "obstacle_pos"][:, -1], td["state", "obstacle_pos"][:, 0])
+
+
+def _two_robot_env(**reward):
+    config = FlockingConfig(scenario="free", n_robots=2, reward=RewardConfig(**reward))
+    env = FlockingEnv(num_envs=1, config=config, seed=0)
+    env.reset()
+    return env
+
+
+def test_goal_term_inside_and_outside_target():
+    env = _two_robot_env(r_goal=5.0)
+    env.set_state(
+        robot_pos=torch.tensor([[[0.85, 0.9], [0.0, 0.0]]]),
+        target_pos=torch.tensor([[0.9, 0.9]]),
+    )
+    out = step_with(env, torch.zeros(1, 2, 2))
+    goal = out["agents", "info", "reward_goal"][0, :, 0]
+    assert goal[0].item() == pytest.approx(5.0)
+    assert goal[1].item() == pytest.approx(-math.hypot(0.9, 0.9), rel=1e-5)
+
+
+def test_separation_and_cohesion_terms():
+    env = _two_robot_env(r_avoid=0.5, r_comm=0.25)
+    env.set_state(robot_pos=torch.tensor([[[0.0, 0.0], [0.06, 0.0]]]))
+    out = step_with(env, torch.zeros(1, 2, 2))
+    sep = out["agents", "info", "reward_separation"][0, :, 0]
+    coh = out["agents", "info", "reward_cohesion"][0, :, 0]
+    torch.testing.assert_close(sep, torch.tensor([-0.04, -0.04]))
+    torch.testing.assert_close(coh, torch.tensor([0.25, 0.25]))
+    env.set_state(robot_pos=torch.tensor([[[0.0, 0.0], [0.3, 0.0]]]))
+    out = step_with(env, torch.zeros(1, 2, 2))
+    torch.testing.assert_close(out["agents", "info", "reward_separation"][0, :, 0], torch.tensor([0.5, 0.5]))
+    torch.testing.assert_close(out["agents", "info", "reward_cohesion"][0, :, 0], torch.tensor([-0.1, -0.1]))
+
+
+def test_obstacle_term_sums_over_obstacles():
+    env = FlockingEnv(num_envs=1, scenario="static", seed=0, n_robots=1, n_obstacles=2,
+                      reward=RewardConfig(r_obstacle=0.3))
+    env.reset()
+    env.set_state(
+        robot_pos=torch.tensor([[[0.0, 0.0]]]),
+        obstacle_pos=torch.tensor([[[0.07, 0.0], [0.5, 0.5]]]),
+    )
+    out = step_with(env, torch.zeros(1, 1, 2))
+    assert out["agents", "info", "reward_obstacle"].item() == pytest.approx(-(0.1 - 0.07) + 0.3, rel=1e-5)
+
+
+def test_smooth_term_is_minus_turning_angle():
+    config = FlockingConfig(scenario="free", n_robots=1, dt=1.0)
+    env = FlockingEnv(num_envs=1, config=config, seed=0)
+    env.reset()
+    env.set_state(robot_pos=torch.tensor([[[-0.5, -0.5]]]), robot_vel=torch.tensor([[[1.0, 0.0]]]))
+    out = step_with(env, torch.tensor([[[-1.0, 1.0]]]))  # v: (1, 0) -> (0, 1)
+    assert out["agents", "info", "reward_smooth"].item() == pytest.approx(-math.pi / 2, rel=1e-5)
+    env.set_state(robot_vel=torch.zeros(1, 1, 2))
+    out = step_with(env, torch.tensor([[[1.0, 0.0]]]))  # from rest: the angle is undefined, term is 0
+    assert out["agents", "info", "reward_smooth"].item() == 0.0
+
+
+def test_reward_is_weighted_sum_of_terms():
+    weights = RewardConfig(w_goal=1.5, w_separation=3.0, w_cohesion=0.7, w_obstacle=2.0, w_smooth=0.1)
+    env = FlockingEnv(num_envs=8, scenario="dynamic", seed=3, reward=weights)
+    td = env.rollout(30)
+    info = td["next", "agents", "info"]
+    expected = (1.5 * info["reward_goal"] + 3.0 * info["reward_separation"] + 0.7 * info["reward_cohesion"]
+                + 2.0 * info["reward_obstacle"] + 0.1 * info["reward_smooth"])
+    torch.testing.assert_close(td["next", "agents", "reward"], expected)
+
+
+def test_obstacle_seen_only_through_a_neighbour():
+    env = FlockingEnv(num_envs=1, scenario="static", seed=0, n_obstacles=1)
+    env.reset()
+    # robot 0 is 0.25 from the obstacle (< rho_p = 0.3); robot 1 is 0.4 away but 0.15 from robot 0
+    # (a communication neighbour); robot 2 is far from everyone.
+    env.set_state(
+        robot_pos=torch.tensor([[[0.25, 0.0], [0.4, 0.0], [-0.8, -0.8]]]),
+        obstacle_pos=torch.tensor([[[0.0, 0.0]]]),
+    )
+    td = env.set_state()
+    obs = td["agents", "observation"][0]
+    seen_flag = obs[:, -1]
+    assert seen_flag.tolist() == [1.0, 1.0, 0.0]
+    torch.testing.assert_close(obs[1, -5:-3], torch.tensor([-0.4, 0.0]))
+    assert torch.all(obs[2, -5:] == 0)
+
+
+def test_observation_layout():
+    env = FlockingEnv(num_envs=1, scenario="free", seed=0)
+    env.reset()
+    pos = torch.tensor([[[0.1, 0.2], [0.3, 0.5], [-0.2, 0.0]]])
+    vel = torch.tensor([[[0.0, 1.0], [1.0, 0.0], [0.5, 0.5]]])
+    td = env.set_state(robot_pos=pos, robot_vel=vel, target_pos=torch.tensor([[0.9, 0.9]]))
+    obs = td["agents", "observation"][0, 0]
+    expected = torch.tensor([0.1, 0.2, 0.0, 1.0, 0.8, 0.7, 0.2, 0.3, -0.3, -0.2, 1.0, -1.0, 0.5, -0.5])
+    torch.testing.assert_close(obs, expected)
+
+
+def test_start_positions_and_spawn_clearance():
+    env = FlockingEnv(num_envs=256, scenario="dynamic", seed=1)
+    td = env.reset()
+    expected = torch.tensor([(-0.7, 0.7), (-0.7, 0.9), (-0.9, 0.7)])
+    assert torch.equal(td["state", "robot_pos"], expected.expand(256, 3, 2))
+    target = td["state", "target_pos"]
+    assert bool(((target >= 0.8) & (target <= 1.0)).all())
+    obstacles = td["state", "obstacle_pos"]
+    assert bool((obstacles.abs() <= 1.0).all())
+    assert torch.cdist(obstacles, expected.expand(256, 3, 2)).min() >= 0.15
+    assert (obstacles - target.unsqueeze(1)).norm(dim=-1).min() >= 0.15
+    speeds = td["state", "obstacle_vel"].abs()
+    assert bool((speeds < 0.5).all()) and bool((speeds > 0).any())
+
+
+@pytest.mark.parametrize("n_robots", [1, 2, 10, 64])
+def test_lattice_start_for_other_team_sizes(n_robots):
+    env = FlockingEnv(num_envs=2, scenario="static", seed=0, n_robots=n_robots)
+    td = env.rollout(5)
+    pos = td["state", "robot_pos"][0, 0]
+    assert bool((pos.abs() <= 1.0).all())
+    if n_robots > 1:
+        dist = torch.cdist(pos, pos) + torch.eye(n_robots) * 10
+        assert dist.min() >= env.config.rho_n
+    assert td["agents", "observation"].shape[-1] == observation_dim(n_robots, 5)
+
+
+def test_partial_reset_touches_only_masked_envs():
+    env = FlockingEnv(num_envs=3, scenario="dynamic", seed=0)
+    td = env.reset()
+    for _ in range(10):
+        td["agents", "action"] = torch.ones(3, 3, 2)
+        td = env.step(td)["next"]
+    before = td["state"].clone()
+    reset = env.reset(td.set("_reset", torch.tensor([[False], [True], [False]])))
+    for key in ("robot_pos", "robot_vel", "obstacle_pos", "obstacle_vel", "target_pos"):
+        assert torch.equal(reset["state", key][[0, 2]], before[key][[0, 2]]), key
+    assert torch.equal(reset["state", "robot_pos"][1], env._starts)
+    assert reset["state", "step_count"].squeeze(-1).tolist() == [10, 0, 10]
+    assert not torch.equal(reset["state", "target_pos"][1], before["target_pos"][1])
+
+
+def test_rollout_without_break_resets_done_envs():
+    env = FlockingEnv(num_envs=2, scenario="free", seed=0)
+    td = env.rollout(130, break_when_any_done=False)
+    steps = td["state", "step_count"][0, :, 0]
+    assert steps[60].item() == 0 and steps[59].item() == 59 and steps[120].item() == 0
+
+
+def test_earlier_outputs_are_not_changed_by_reset():
+    env = FlockingEnv(num_envs=2, scenario="free", seed=0)
+    td = env.reset()
+    td["agents", "action"] = torch.ones(2, 3, 2)
+    out = env.step(td)["next"]
+    saved = out["state", "robot_pos"].clone()
+    env.reset()
+    assert torch.equal(out["state", "robot_pos"], saved)
+
+
+def test_same_seed_same_rollout_and_different_seed_differs():
+    def run(seed):
+        env = FlockingEnv(num_envs=4, scenario="dynamic", seed=seed)
+        torch.manual_seed(0)
+        return env.rollout(60, break_when_any_done=False)
+
+    a, b, c = run(7), run(7), run(8)
+    assert torch.equal(a["next", "agents", "observation"], b["next", "agents", "observation"])
+    assert not torch.equal(a["state", "target_pos"], c["state", "target_pos"])
+
+
+def test_set_seed_reproduces_resets():
+    env = FlockingEnv(num_envs=2, scenario="static", seed=0)
+    env.set_seed(11)
+    first = env.reset()["state", "obstacle_pos"].clone()
+    env.set_seed(11)
+    assert torch.equal(env.reset()["state", "obstacle_pos"], first)
+
+
+def test_nan_action_raises_naming_envs():
+    env = FlockingEnv(num_envs=3, scenario="free", seed=0)
+    td = env.reset()
+    action = torch.zeros(3, 3, 2)
+    action[2, 1, 0] = float("nan")
+    action[0, 0, 1] = float("inf")
+    td["agents", "action"] = action
+    with pytest.raises(ValueError, match=r"env\(s\) \[0, 2\]"):
+        env.step(td)
+
+
+def test_wrong_action_shape_raises():
+    env = FlockingEnv(num_envs=2, scenario="free", seed=0)
+    with pytest.raises(ValueError, match=r"shape \[2, 3, 2\]"):
+        env._check_action(torch.zeros(2, 4, 2))
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        ({"scenario": "maze"}, "unknown scenario 'maze'"),
+        ({"robot_radius": -0.1}, "robot_radius"),
+        ({"obstacle_radius": -1.0}, "obstacle_radius"),
+        ({"rho_p": 0.1}, r"rho_p \(0.1\) must be > rho_o"),
+        ({"n_robots": 0}, "n_robots"),
+        ({"dt": 0.0}, "dt"),
+    ],
+)
+def test_bad_config_raises_naming_the_value(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        FlockingEnv(num_envs=1, **overrides)
+
+
+def test_unknown_option_and_bad_num_envs():
+    with pytest.raises(TypeError, match="n_robot"):
+        FlockingEnv(num_envs=1, n_robot=3)
+    with pytest.raises(ValueError, match="num_envs"):
+        FlockingEnv(num_envs=0)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_runs_on_cuda():
+    env = FlockingEnv(num_envs=8, scenario="dynamic", seed=0, device="cuda")
+    td = env.rollout(10)
+    assert td.device.type == "cuda"
+    check_env_specs(env)
