@@ -31,11 +31,11 @@ class RewardConfig:
     w_separation: float = 10.0
     w_cohesion: float = 1.0
     w_obstacle: float = 10.0
-    w_smooth: float = 0.02
+    w_smooth: float = 0.05
     r_goal: float = 1.0
-    r_avoid: float = 0.0
-    r_comm: float = 0.0
-    r_obstacle: float = 0.0
+    r_avoid: float = 0.001
+    r_comm: float = 0.01
+    r_obstacle: float = 0.001
 
     def validate(self) -> None:
         for f in fields(self):

@@ -1,0 +1,17 @@
+# Paper §V.A and openai/maddpg defaults (SPEC §4).
+gamma: 0.95
+tau: 0.01                # SoftUpdate: theta' <- tau theta + (1 - tau) theta'
+actor_lr: 0.01
+critic_lr: 0.01
+batch_size: 1024
+update_every: 100        # one update round per 100 environment transitions, whatever env.num_envs is
+learning_starts: 61440   # 1024 * 60 transitions, as in openai/maddpg
+max_grad_norm: 0.5
+actor_regularization: 0.001   # openai/maddpg: 1e-3 * mean(pre-tanh action^2)
+sample_per_agent: true
+parameter_sharing: false      # the paper's future work; off by default
+noise:
+  # (ours) additive Gaussian exploration in force units (|F| <= 2), annealed linearly
+  sigma_init: 1.0
+  sigma_end: 0.05
+  anneal_fraction: 0.8     # of train.episodes

@@ -1,0 +1,5 @@
+# Scenario 'dynamic' (paper §V.B.3).
+defaults:
+  - _base
+  - _self_
+scenario: dynamic

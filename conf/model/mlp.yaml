@@ -1,0 +1,9 @@
+# "Three fully connected layers of 64 units", read as in openai/maddpg: two hidden layers of 64 + a linear output.
+actor:
+  depth: 2
+  num_cells: 64
+  activation: relu
+critic:
+  depth: 2
+  num_cells: 64
+  activation: relu

@@ -1,0 +1,28 @@
+"""Hydra plumbing shared by the entry points: the schema, the resolvers, the config path."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from flock_torchrl.config import register_configs
+
+# conf/ sits next to the package in the repository (installed editable, as the Makefile does).
+CONFIG_PATH = str(Path(__file__).resolve().parent.parent / "conf")
+
+
+def _run_dir(resume: str | None, default: str) -> str:
+    """A resumed run writes into its own directory; a new one into ``default``."""
+    return str(resume) if resume else default
+
+
+def _hydra_subdir(resume: str | None) -> str:
+    """Keep the original run's ``.hydra/`` intact when resuming into it."""
+    return ".hydra_resume" if resume else ".hydra"
+
+
+def setup() -> None:
+    """Registers the schema and the resolvers (idempotent); call before ``hydra.main`` runs."""
+    register_configs()
+    OmegaConf.register_new_resolver("run_dir", _run_dir, replace=True)
+    OmegaConf.register_new_resolver("hydra_subdir", _hydra_subdir, replace=True)

@@ -1,0 +1,111 @@
+"""Builders: the one place where a composed config becomes objects (config -> builders -> objects)."""
+from __future__ import annotations
+
+from typing import Any
+
+import hydra
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torch import nn
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data.replay_buffers.scheduler import LinearScheduler
+
+from flock_torchrl.envs import FlockingConfig, FlockingEnv
+from flock_torchrl.modules import AnnealedGaussianNoise, make_maddpg_actor, make_maddpg_critic
+from flock_torchrl.objectives import MADDPGLoss, MADDPGOptimizers
+
+ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU}
+
+# Keys a transition keeps in the replay buffer: what the loss reads, nothing of the true state or info.
+TRANSITION_KEYS = [
+    ("agents", "observation"),
+    ("agents", "action"),
+    ("next", "agents", "observation"),
+    ("next", "agents", "reward"),
+    ("next", "terminated"),
+    ("next", "truncated"),
+    ("next", "done"),
+]
+
+
+def flocking_config(env_cfg: DictConfig) -> FlockingConfig:
+    """The simulator's config from the ``env`` group (``num_envs`` is the batch size, not a simulator field)."""
+    values: dict[str, Any] = OmegaConf.to_container(env_cfg, resolve=True)  # type: ignore[assignment]
+    values.pop("num_envs", None)
+    return FlockingConfig.from_dict(values)
+
+
+def make_env(env_cfg: DictConfig, *, num_envs: int, seed: int, device: str) -> FlockingEnv:
+    return FlockingEnv(num_envs=num_envs, seed=seed, device=device, config=flocking_config(env_cfg))
+
+
+def _activation(name: str) -> type[nn.Module]:
+    if name not in ACTIVATIONS:
+        raise ValueError(f"model activation {name!r} is not one of {sorted(ACTIVATIONS)}")
+    return ACTIVATIONS[name]
+
+
+def make_loss(cfg: DictConfig, env: FlockingEnv) -> MADDPGLoss:
+    """Actors, centralized critics and the MADDPG loss (with target networks) for ``env``'s specs."""
+    obs_dim = env.observation_spec["agents", "observation"].shape[-1]
+    action_spec = env.full_action_spec["agents", "action"]
+    n_agents, action_dim = action_spec.shape[-2:]
+    sharing = cfg.algorithm.parameter_sharing
+    actor = make_maddpg_actor(
+        action_spec[0] if action_spec.ndim > 2 else action_spec, obs_dim, share_params=sharing,
+        depth=cfg.model.actor.depth, num_cells=cfg.model.actor.num_cells,
+        activation_class=_activation(cfg.model.actor.activation), device=env.device,
+    )
+    critic = make_maddpg_critic(
+        n_agents, obs_dim, action_dim, share_params=sharing,
+        depth=cfg.model.critic.depth, num_cells=cfg.model.critic.num_cells,
+        activation_class=_activation(cfg.model.critic.activation), device=env.device,
+    )
+    return MADDPGLoss(actor, critic, gamma=cfg.algorithm.gamma, actor_regularization=cfg.algorithm.actor_regularization)
+
+
+def make_optimizers(cfg: DictConfig, loss: MADDPGLoss) -> MADDPGOptimizers:
+    return MADDPGOptimizers(
+        loss, actor_lr=cfg.algorithm.actor_lr, critic_lr=cfg.algorithm.critic_lr,
+        max_grad_norm=cfg.algorithm.max_grad_norm,
+    )
+
+
+def make_noise(cfg: DictConfig, env: FlockingEnv) -> AnnealedGaussianNoise:
+    total_transitions = cfg.train.episodes * cfg.env.max_steps
+    noise = cfg.algorithm.noise
+    spec = env.full_action_spec["agents", "action"]
+    return AnnealedGaussianNoise(
+        spec[0] if spec.ndim > 2 else spec,
+        sigma_init=noise.sigma_init, sigma_end=noise.sigma_end,
+        annealing_num_steps=max(1, int(noise.anneal_fraction * total_transitions)),
+        action_key=("agents", "action"), device=env.device,
+    )
+
+
+def make_replay(cfg: DictConfig, device: str) -> TensorDictReplayBuffer:
+    """The centralized buffer of joint transitions; its sampler is ``hydra.utils.instantiate(replay.sampler)``."""
+    sampler = hydra.utils.instantiate(cfg.replay.sampler)
+    storage = LazyTensorStorage(cfg.replay.capacity, device=device)
+    return TensorDictReplayBuffer(
+        storage=storage, sampler=sampler, batch_size=cfg.algorithm.batch_size, priority_key="td_error"
+    )
+
+
+def total_update_rounds(cfg: DictConfig) -> int:
+    transitions = cfg.train.episodes * cfg.env.max_steps
+    return max(1, (transitions - cfg.algorithm.learning_starts) // cfg.algorithm.update_every)
+
+
+def make_beta_scheduler(cfg: DictConfig, buffer: TensorDictReplayBuffer) -> LinearScheduler | None:
+    """Anneals the sampler's ``beta`` linearly to ``replay.beta_final`` over the update rounds of the run."""
+    if not cfg.replay.prioritized or cfg.replay.beta_final is None:
+        return None
+    return LinearScheduler(buffer, param_name="beta", final_value=cfg.replay.beta_final,
+                           num_steps=total_update_rounds(cfg))
+
+
+def seed_everything(seed: int) -> None:
+    torch.manual_seed(seed)
+    if torch.cuda.is_available():
+        torch.cuda.manual_seed_all(seed)

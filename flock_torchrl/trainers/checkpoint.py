@@ -1,0 +1,102 @@
+"""Checkpoints: written atomically, read with ``torch.load(weights_only=True)``, checked before use."""
+from __future__ import annotations
+
+import os
+import pickle
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDict
+from torchrl.data import TensorDictReplayBuffer
+from torchrl.data.replay_buffers.samplers import PrioritizedSampler
+
+FORMAT = "flock_torchrl.checkpoint"
+VERSION = 1
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that is missing, corrupt, foreign or incompatible with the requested run."""
+
+
+def save_checkpoint(payload: dict[str, Any], path: str | Path) -> Path:
+    """Writes ``payload`` to ``path`` atomically: a crash mid-write leaves the previous file intact."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as handle:
+        torch.save({"format": FORMAT, "version": VERSION, **payload}, handle)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """Reads a checkpoint written by :func:`save_checkpoint`; raises :class:`CheckpointError` with the reason."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=True)
+    except (RuntimeError, EOFError, pickle.UnpicklingError, zipfile.BadZipFile, ValueError, OSError) as error:
+        raise CheckpointError(f"checkpoint {str(path)!r} is corrupt or not a torch file: {error}") from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise CheckpointError(f"{str(path)!r} is not a flock_torchrl checkpoint (no '{FORMAT}' format tag)")
+    if payload.get("version") != VERSION:
+        raise CheckpointError(f"checkpoint {str(path)!r} has version {payload.get('version')!r}; expected {VERSION}")
+    return payload
+
+
+# --------------------------------------------------------------------------- replay buffer
+def replay_state(buffer: TensorDictReplayBuffer) -> dict[str, Any]:
+    """The buffer's filled storage, writer cursor and sampler state, as plain tensors and numbers."""
+    size = len(buffer)
+    data = buffer.storage.get(torch.arange(size)) if size else None
+    return {
+        "size": size,
+        "data": None if data is None else data.to("cpu").to_dict(),
+        "writer": {key: int(value) for key, value in buffer._writer.state_dict().items()},
+        "sampler": sampler_state(buffer.sampler, size),
+    }
+
+
+def load_replay_state(buffer: TensorDictReplayBuffer, state: dict[str, Any]) -> None:
+    """Refills an empty ``buffer`` from :func:`replay_state` (storage, then sampler and writer)."""
+    if state["size"]:
+        data = TensorDict(state["data"], batch_size=[state["size"]])
+        buffer.extend(data.to(buffer.storage.device if hasattr(buffer.storage, "device") else "cpu"))
+    load_sampler_state(buffer.sampler, state["sampler"])
+    buffer._writer.load_state_dict(state["writer"])
+
+
+def sampler_state(sampler: Any, size: int) -> dict[str, Any]:
+    """Weights-only-safe sampler state (TorchRL's C++ segment trees are read out as a tensor)."""
+    if isinstance(sampler, PrioritizedSampler) and type(sampler).__module__.startswith("torchrl"):
+        index = torch.arange(size)
+        tree = torch.as_tensor(sampler._sum_tree[index.numpy()]) if size else torch.zeros(0)
+        value, where = sampler._max_priority
+        return {"kind": "torchrl_prioritized", "tree": tree, "beta": float(sampler.beta),
+                "max_priority": None if value is None else float(value),
+                "max_index": None if where is None else int(where)}
+    return {"kind": type(sampler).__name__, "state": sampler.state_dict()}
+
+
+def load_sampler_state(sampler: Any, state: dict[str, Any]) -> None:
+    if state["kind"] == "torchrl_prioritized":
+        size = state["tree"].numel()
+        if size:
+            index = torch.arange(size).numpy()
+            values = state["tree"].numpy()
+            sampler._sum_tree[index] = values
+            sampler._min_tree[index] = values
+        value, where = state["max_priority"], state["max_index"]
+        sampler._max_priority = (
+            None if value is None else torch.tensor(value), None if where is None else torch.tensor(where)
+        )
+        sampler.beta = state["beta"]
+        return
+    if state["kind"] != type(sampler).__name__:
+        raise CheckpointError(f"checkpoint holds a {state['kind']} sampler state; this run uses {type(sampler).__name__}")
+    sampler.load_state_dict(state["state"])

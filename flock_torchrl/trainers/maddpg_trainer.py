@@ -1,0 +1,248 @@
+"""The PER-MADDPG / MADDPG training loop (paper Algorithm 1), readable top to bottom.
+
+One iteration = one batched env step (``env.num_envs`` transitions into the central buffer), then as many
+update rounds as are due (one per ``algorithm.update_every`` transitions, after ``learning_starts``).
+An update round follows Algorithm 1: for each robot i, sample a batch, weighted critic step (eq. 11),
+priority update with ``|δ_i|``, actor step; then soft target updates.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictSequential
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from flock_torchrl.metrics import episode_metrics
+from flock_torchrl.objectives import ForeachSoftUpdate
+from flock_torchrl.trainers.builders import (
+    TRANSITION_KEYS,
+    make_beta_scheduler,
+    make_env,
+    make_loss,
+    make_noise,
+    make_optimizers,
+    make_replay,
+    seed_everything,
+)
+from flock_torchrl.trainers.checkpoint import load_replay_state, replay_state, save_checkpoint
+from flock_torchrl.trainers.logging import RunLogger
+
+logger = logging.getLogger(__name__)
+REWARD_TERMS = ("reward_goal", "reward_separation", "reward_cohesion", "reward_obstacle", "reward_smooth")
+
+
+@dataclass
+class Counters:
+    """Progress of a run; saved in checkpoints so that a resumed run continues them."""
+
+    transitions: int = 0
+    episodes: int = 0
+    update_rounds: int = 0
+    env_steps: int = 0
+    updates_due_at: int = 0
+    evaluations: int = 0
+
+
+class MADDPGTrainer:
+    """Builds every component from ``cfg`` and runs (or resumes) training in ``run_dir``."""
+
+    def __init__(self, cfg: DictConfig, run_dir: str | Path) -> None:
+        self.cfg = cfg
+        self.run_dir = Path(run_dir)
+        seed_everything(cfg.seed)
+        self.env = make_env(cfg.env, num_envs=cfg.env.num_envs, seed=cfg.seed, device=cfg.device)
+        self.eval_env = make_env(cfg.env, num_envs=cfg.train.eval_episodes, seed=cfg.eval.seed, device=cfg.device)
+        self.loss = make_loss(cfg, self.env)
+        self.optimizers = make_optimizers(cfg, self.loss)
+        self.target_updater = ForeachSoftUpdate(self.loss, tau=cfg.algorithm.tau)
+        self.noise = make_noise(cfg, self.env)
+        self.policy = TensorDictSequential(self.loss.actor_network, self.noise)
+        self.buffer = make_replay(cfg, cfg.device)
+        self.beta_scheduler = make_beta_scheduler(cfg, self.buffer)
+        self.logger = RunLogger(cfg.logger.backend, self.run_dir)
+        self.counters = Counters(updates_due_at=cfg.algorithm.learning_starts)
+        self._td = self.env.reset()
+        self._episode_sums = self._zero_episode_sums()
+        self._round_stats: list[torch.Tensor] = []
+        self._last_eval: dict[str, float] = {}
+        self._clock = (time.perf_counter(), 0)
+
+    # ------------------------------------------------------------------ collection
+    def collect_step(self) -> int:
+        """One batched env step with exploration; stores the transitions. Returns the episodes finished."""
+        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+            self._td = self.policy(self._td)
+            step_td, self._td = self.env.step_and_maybe_reset(self._td)
+        self.buffer.extend(step_td.select(*TRANSITION_KEYS))
+        batch = self.env.num_envs
+        self.noise.step(batch)
+        self.counters.transitions += batch
+        self.counters.env_steps += 1
+        self._accumulate_episode(step_td["next"])
+        done = step_td["next", "done"].squeeze(-1)
+        finished = int(done.sum())
+        if finished:
+            self._finish_episodes(done, finished)
+        return finished
+
+    def _zero_episode_sums(self) -> dict[str, torch.Tensor]:
+        return {key: torch.zeros(self.env.num_envs, device=self.env.device) for key in ("return", *REWARD_TERMS)}
+
+    def _accumulate_episode(self, nxt: TensorDictBase) -> None:
+        self._episode_sums["return"] += nxt["agents", "reward"].mean((-2, -1))
+        for key in REWARD_TERMS:
+            self._episode_sums[key] += nxt["agents", "info", key].mean((-2, -1))
+
+    def _finish_episodes(self, done: torch.Tensor, finished: int) -> None:
+        self.counters.episodes += finished
+        means = {f"train/episode_{key}": float(value[done].mean()) for key, value in self._episode_sums.items()}
+        for value in self._episode_sums.values():
+            value.masked_fill_(done, 0.0)
+        now, transitions = time.perf_counter(), self.counters.transitions
+        elapsed = now - self._clock[0]
+        means["perf/transitions_per_s"] = (transitions - self._clock[1]) / max(elapsed, 1e-9)
+        self._clock = (now, transitions)
+        means["train/exploration_sigma"] = float(self.noise.sigma)
+        means.update(self._drain_round_stats())
+        self.logger.log_scalars(means, step=self.counters.episodes)
+
+    # ------------------------------------------------------------------ updates
+    def updates_due(self) -> bool:
+        return self.counters.transitions >= self.counters.updates_due_at and len(self.buffer) >= self.cfg.algorithm.batch_size
+
+    def update_round(self) -> None:
+        """Algorithm 1, lines 10-21: per robot sample, critic step, priority update, actor step; soft update."""
+        prioritized = self.cfg.replay.prioritized
+        per_agent_sample = self.cfg.algorithm.sample_per_agent
+        batch = None
+        stats = []
+        for agent in range(self.loss.n_agents):
+            if batch is None or per_agent_sample:
+                batch = self.buffer.sample()
+            value_loss, abs_td_error = self.loss.value_loss(batch, agent=agent)
+            if prioritized:
+                self.buffer.update_priority(batch["index"], abs_td_error)
+            critic_grad = self.optimizers.step_critic(agent, value_loss)
+            actor_loss = self.loss.actor_loss(batch, agent=agent)
+            actor_grad = self.optimizers.step_actor(agent, actor_loss)
+            stats.append(torch.stack([value_loss.detach(), actor_loss.detach(), abs_td_error.mean(),
+                                      abs_td_error.max(), critic_grad.detach(), actor_grad.detach()]))
+        self.target_updater.step()
+        if self.beta_scheduler is not None:
+            self.beta_scheduler.step()
+        self._round_stats.append(torch.stack(stats))
+        self.counters.update_rounds += 1
+        self.counters.updates_due_at += self.cfg.algorithm.update_every
+
+    def _drain_round_stats(self) -> dict[str, float]:
+        if not self._round_stats:
+            return {}
+        mean = torch.stack(self._round_stats).mean(0)  # [N, 6]
+        self._round_stats.clear()
+        names = ("loss_critic", "loss_actor", "td_error_mean", "td_error_max", "grad_norm_critic", "grad_norm_actor")
+        out = {}
+        for agent in range(mean.shape[0]):
+            for j, name in enumerate(names):
+                out[f"train/{name}/robot_{agent}"] = float(mean[agent, j])
+        if self.cfg.replay.prioritized:
+            out["train/beta"] = float(self.buffer.sampler.beta)
+        out["train/update_rounds"] = float(self.counters.update_rounds)
+        return out
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluate(self, with_figure: bool) -> dict[str, float]:
+        """Deterministic policy on ``train.eval_episodes`` fresh episodes (the same ones at every evaluation)."""
+        self.eval_env.set_seed(self.cfg.eval.seed)
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            rollout = self.eval_env.rollout(self.cfg.env.max_steps, self.loss.actor_network)
+        metrics = episode_metrics(rollout, self.eval_env.config)
+        scalars = {f"eval/{k}": v for k, v in metrics.items() if isinstance(v, (int, float))}
+        self.logger.log_scalars(scalars, step=self.counters.episodes)
+        if with_figure:
+            from flock_torchrl.plotting import plot_trajectories
+
+            figure = plot_trajectories(rollout, self.eval_env.config, env_index=0)
+            self.logger.log_figure("eval/trajectory", figure, step=self.counters.episodes)
+            import matplotlib.pyplot as plt
+
+            plt.close(figure)
+        self.counters.evaluations += 1
+        self._last_eval = metrics
+        return metrics
+
+    # ------------------------------------------------------------------ checkpoints
+    def state(self, with_buffer: bool) -> dict[str, Any]:
+        return {
+            "config": OmegaConf.to_container(self.cfg, resolve=True),
+            "counters": asdict(self.counters),
+            "loss": self.loss.state_dict(),
+            "optimizers": self.optimizers.state_dict(),
+            "noise": self.noise.state_dict(),
+            "beta": float(self.buffer.sampler.beta) if self.cfg.replay.prioritized else None,
+            "rng": {"torch": torch.get_rng_state(), "env": self.env.rng.get_state()},
+            "replay": replay_state(self.buffer) if with_buffer else None,
+        }
+
+    def load_state(self, payload: dict[str, Any]) -> None:
+        self.counters = Counters(**payload["counters"])
+        self.loss.load_state_dict(payload["loss"])
+        self.optimizers.load_state_dict(payload["optimizers"])
+        self.noise.load_state_dict(payload["noise"])
+        torch.set_rng_state(payload["rng"]["torch"])
+        self.env.rng.set_state(payload["rng"]["env"])
+        if payload["replay"] is not None:
+            load_replay_state(self.buffer, payload["replay"])
+        if payload["beta"] is not None:
+            self.buffer.sampler.beta = payload["beta"]
+            if self.beta_scheduler is not None:
+                self.beta_scheduler._step_cnt = self.counters.update_rounds
+        self._td = self.env.reset()
+        self._episode_sums = self._zero_episode_sums()
+
+    def save(self) -> Path:
+        """``checkpoints/last.pt`` (with the buffer unless ``train.save_buffer=false``) and a periodic copy."""
+        directory = self.run_dir / "checkpoints"
+        path = save_checkpoint(self.state(with_buffer=self.cfg.train.save_buffer), directory / "last.pt")
+        save_checkpoint(self.state(with_buffer=False), directory / f"episode_{self.counters.episodes:07d}.pt")
+        periodic = sorted(directory.glob("episode_*.pt"))
+        for old in periodic[: max(0, len(periodic) - self.cfg.train.keep_checkpoints)]:
+            old.unlink()
+        return path
+
+    # ------------------------------------------------------------------ main loop
+    def train(self, progress: Any = None) -> dict[str, float]:
+        """Runs until ``train.episodes``; returns the last evaluation's metrics."""
+        cfg = self.cfg.train
+        total = cfg.episodes
+        if self.counters.episodes == 0:
+            self.logger.log_hparams(self.cfg)
+        while self.counters.episodes < total:
+            finished = self.collect_step()
+            while self.updates_due():
+                self.update_round()
+            if not finished:
+                continue
+            episodes = self.counters.episodes
+            if progress is not None:
+                progress.update(min(finished, total - progress.n))
+            if _crossed(episodes, finished, cfg.eval_every) or episodes >= total:
+                self.evaluate(with_figure=_crossed(episodes, finished, cfg.figure_every) or episodes >= total)
+                if progress is not None:
+                    progress.set_postfix(success=f"{self._last_eval.get('success', 0.0):.2f}",
+                                         ret=f"{self._last_eval.get('episode_return', 0.0):.1f}", refresh=False)
+            if _crossed(episodes, finished, cfg.checkpoint_every) or episodes >= total:
+                self.save()
+        self.logger.flush()
+        return self._last_eval
+
+
+def _crossed(count: int, increment: int, every: int) -> bool:
+    """True when ``count - increment < k * every <= count`` for some integer k."""
+    return count // every > (count - increment) // every

@@ -1,0 +1,24 @@
+"""Smoke run of benchmarks/baseline_metrics.py on a few episodes."""
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "baseline_metrics.py"
+
+
+@pytest.mark.integration
+def test_baseline_script_writes_json_table_and_figures(tmp_path, capsys):
+    spec = importlib.util.spec_from_file_location("baseline_metrics", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    out = tmp_path / "baseline.json"
+    assert module.main(["--episodes", "4", "--out", str(out), "--figures", str(tmp_path / "figs")]) == 0
+    payload = json.loads(out.read_text())
+    assert set(payload["results"]) == {"olfati_saber", "olfati_saber_literal", "random"}
+    assert set(payload["results"]["random"]) == {"free", "static", "dynamic"}
+    assert payload["results"]["olfati_saber"]["free"]["success"] == 1.0
+    assert "| olfati_saber | static |" in capsys.readouterr().out
+    names = sorted(p.name for p in (tmp_path / "figs").iterdir())
+    assert names == ["olfati_saber_dynamic.png", "olfati_saber_free.png", "olfati_saber_static.gif", "olfati_saber_static.png"]

@@ -1,0 +1,115 @@
+"""Every config composes and builds; typos and wrong types fail at compose time, naming the key."""
+import itertools
+from pathlib import Path
+
+import pytest
+from hydra.errors import ConfigCompositionException
+from omegaconf import OmegaConf
+from omegaconf.errors import ConfigKeyError, ValidationError
+
+from flock_torchrl.config import validate_config
+from flock_torchrl.envs import FlockingConfig
+from flock_torchrl.hydra_app import CONFIG_PATH
+from flock_torchrl.trainers.builders import flocking_config
+
+
+def options(group: str) -> list[str]:
+    return sorted(p.stem for p in (Path(CONFIG_PATH) / group).glob("*.yaml") if not p.stem.startswith("_"))
+
+
+def test_groups_have_the_documented_options():
+    assert options("env") == ["dynamic", "free", "static"]
+    assert options("algorithm") == ["maddpg", "per_maddpg"]
+    assert options("replay") == ["proportional", "rank", "uniform"]
+    assert options("logger") == ["csv", "none", "tensorboard"]
+    assert options("experiment") == ["paper", "quick", "smoke"]
+
+
+@pytest.mark.parametrize(
+    "env, algorithm, replay, experiment",
+    list(itertools.product(options("env"), options("algorithm"), options("replay"), options("experiment"))),
+)
+def test_every_config_composes_validates_and_builds(compose_config, env, algorithm, replay, experiment):
+    cfg = compose_config(f"env={env}", f"algorithm={algorithm}", f"replay={replay}", f"experiment={experiment}")
+    validate_config(cfg)
+    assert cfg.env.scenario == env and cfg.algorithm.name == algorithm and cfg.replay.name == replay
+    flocking_config(cfg.env)
+    OmegaConf.to_container(cfg, resolve=True, throw_on_missing=True)
+
+
+def test_defaults_are_the_paper_run(compose_config):
+    cfg = compose_config()
+    assert (cfg.algorithm.name, cfg.replay.name, cfg.env.scenario) == ("per_maddpg", "rank", "static")
+    assert cfg.train.episodes == 60000 and cfg.algorithm.batch_size == 1024
+    assert cfg.algorithm.learning_starts == 1024 * 60 and cfg.algorithm.update_every == 100
+    assert (cfg.algorithm.gamma, cfg.algorithm.tau, cfg.algorithm.actor_lr) == (0.95, 0.01, 0.01)
+    assert cfg.replay.capacity == 1_000_000 and cfg.replay.sampler.alpha == 0.7 and cfg.replay.sampler.beta == 0.5
+
+
+def test_algorithm_picks_its_replay_unless_overridden(compose_config):
+    assert compose_config("algorithm=maddpg").replay.name == "uniform"
+    assert compose_config("algorithm=maddpg", "replay=proportional").replay.name == "proportional"
+
+
+def test_env_yaml_matches_the_simulator_defaults(compose_config):
+    # FlockingConfig keeps defaults so the env can be used without Hydra; they must not drift from conf/.
+    assert flocking_config(compose_config("env=static").env) == FlockingConfig(scenario="static")
+
+
+def test_spec_keys_exist(compose_config):
+    cfg = compose_config("seed=3", "device=cpu", "train.episodes=10", "env.num_envs=4", "env.n_robots=5",
+                         "eval.episodes=7", "eval.seed=9", "logger=csv", "experiment=quick")
+    assert (cfg.seed, cfg.train.episodes, cfg.env.num_envs, cfg.env.n_robots, cfg.eval.episodes) == (3, 10, 4, 5, 7)
+
+
+@pytest.mark.parametrize("override, key", [("env.n_robot=4", "n_robot"), ("train.episode=3", "episode"),
+                                           ("algorithm.noise.sigma=0.1", "sigma")])
+def test_misspelled_key_fails_at_compose_time(compose_config, override, key):
+    with pytest.raises((ConfigCompositionException, ConfigKeyError)) as info:
+        compose_config(override)
+    assert key in str(info.value) + str(info.value.__cause__)
+
+
+@pytest.mark.parametrize("override, key", [("env.n_robots=three", "n_robots"), ("algorithm.batch_size=1.5", "batch_size"),
+                                           ("train.progress=maybe", "progress")])
+def test_wrong_type_fails_at_compose_time(compose_config, override, key):
+    with pytest.raises((ConfigCompositionException, ValidationError)) as info:
+        compose_config(override)
+    assert key in str(info.value) + str(info.value.__cause__)
+
+
+@pytest.mark.parametrize("override, message", [
+    ("policy=greedy", "policy='greedy'"),
+    ("algorithm.tau=2.0", "algorithm.tau=2.0"),
+    ("env.num_envs=0", "env.num_envs=0"),
+    ("env.scenario=maze", "env.scenario='maze'"),
+])
+def test_bad_values_are_rejected_naming_the_key(compose_config, override, message):
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        validate_config(compose_config(override))
+
+
+def test_bad_group_option_fails(compose_config):
+    with pytest.raises(ConfigCompositionException, match="replay"):
+        compose_config("replay=lifo")
+
+
+def test_a_typo_inside_a_config_file_fails_at_compose_time(tmp_path):
+    import shutil
+
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from flock_torchrl.hydra_app import setup
+
+    setup()
+    conf = tmp_path / "conf"
+    shutil.copytree(CONFIG_PATH, conf)
+    with open(conf / "model" / "mlp.yaml", "a") as handle:
+        handle.write("  num_cell: 32\n")
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+        with pytest.raises(ConfigCompositionException) as info:
+            compose(config_name="config")
+    GlobalHydra.instance().clear()
+    assert "num_cell" in str(info.value) + str(info.value.__cause__)
