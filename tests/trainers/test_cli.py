@@ -1,0 +1,115 @@
+"""The real command lines in subprocesses: smoke runs, TensorBoard tags, resume after SIGKILL, bad input."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+
+from tests.trainers.conftest import REPO, run_cli
+
+pytestmark = pytest.mark.integration
+
+SMOKE = ["experiment=smoke", "train.progress=false"]
+
+
+@pytest.mark.parametrize("algorithm, replay", [
+    ("per_maddpg", "rank"), ("per_maddpg", "proportional"), ("per_maddpg", "uniform"),
+    ("maddpg", "uniform"), ("maddpg", "rank"), ("maddpg", "proportional"),
+])
+def test_smoke_run_of_every_algorithm_and_replay(tmp_path, algorithm, replay):
+    run_dir = tmp_path / "run"
+    run_cli("flock_torchrl.train", *SMOKE, f"algorithm={algorithm}", f"replay={replay}", "env=free",
+            "logger=csv", f"hydra.run.dir={run_dir}")
+    payload = torch.load(run_dir / "checkpoints" / "last.pt", weights_only=True)
+    assert payload["counters"]["episodes"] == 80
+    assert payload["counters"]["update_rounds"] > 0
+    assert payload["config"]["algorithm"]["name"] == algorithm and payload["config"]["replay"]["name"] == replay
+    assert (run_dir / ".hydra" / "config.yaml").is_file()
+    assert list((run_dir / "figures").glob("*.png"))
+
+
+def test_tensorboard_tags_are_written(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run_dir = tmp_path / "run"
+    run_cli("flock_torchrl.train", *SMOKE, "logger=tensorboard", f"hydra.run.dir={run_dir}")
+    events = EventAccumulator(str(run_dir / "tensorboard"), size_guidance={"scalars": 0, "images": 0})
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    expected = {"train/episode_return", "train/episode_reward_goal", "train/episode_reward_separation",
+                "train/episode_reward_cohesion", "train/episode_reward_obstacle", "train/episode_reward_smooth",
+                "train/loss_critic/robot_0", "train/loss_actor/robot_2", "train/td_error_mean/robot_1",
+                "train/beta", "train/exploration_sigma", "perf/transitions_per_s", "eval/success", "eval/ccbrr",
+                "eval/ccbro", "eval/mdbrt", "eval/mdbrr", "eval/connectivity"}
+    assert expected <= tags, expected - tags
+    assert "eval/trajectory" in events.Tags()["images"]
+
+
+def _wait_for(path, timeout):
+    start = time.time()
+    while not path.exists():
+        if time.time() - start > timeout:
+            raise AssertionError(f"{path} did not appear within {timeout}s")
+        time.sleep(0.2)
+
+
+def test_resume_after_sigkill_continues_the_counters(tmp_path):
+    run_dir = tmp_path / "run"
+    args = [sys.executable, "-m", "flock_torchrl.train", *SMOKE, "train.episodes=400", "train.checkpoint_every=40",
+            "train.eval_every=200", "logger=none", f"hydra.run.dir={run_dir}"]
+    proc = subprocess.Popen(args, cwd=REPO, env={**os.environ, "OMP_NUM_THREADS": "1"},
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    last = run_dir / "checkpoints" / "last.pt"
+    try:
+        _wait_for(last, timeout=300)
+        time.sleep(1.0)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    killed_at = torch.load(last, weights_only=True)["counters"]
+    assert 0 < killed_at["episodes"] < 400
+    run_cli("flock_torchrl.train", f"resume={run_dir}", "train.progress=false")
+    final = torch.load(last, weights_only=True)
+    assert final["counters"]["episodes"] == 400
+    assert final["counters"]["update_rounds"] > killed_at["update_rounds"]
+    assert final["counters"]["transitions"] == 400 * 60
+    assert final["replay"]["size"] == 10000  # the buffer came back and kept filling
+    assert (run_dir / ".hydra" / "config.yaml").is_file()
+
+
+def test_corrupt_and_foreign_checkpoints_give_clear_errors(tmp_path):
+    run_dir = tmp_path / "run"
+    (run_dir / "checkpoints").mkdir(parents=True)
+    (run_dir / "checkpoints" / "last.pt").write_bytes(b"\x00not a checkpoint")
+    proc = run_cli("flock_torchrl.train", f"resume={run_dir}", check=False)
+    assert proc.returncode == 2 and "corrupt" in proc.stderr and "Traceback" not in proc.stderr
+    torch.save({"state_dict": {}}, run_dir / "checkpoints" / "last.pt")
+    proc = run_cli("flock_torchrl.evaluate", f"checkpoint={run_dir / 'checkpoints' / 'last.pt'}", check=False)
+    assert proc.returncode == 2 and "not a flock_torchrl checkpoint" in proc.stderr
+
+
+def test_bad_overrides_are_rejected_naming_the_key(tmp_path):
+    proc = run_cli("flock_torchrl.train", "env.n_robot=3", f"hydra.run.dir={tmp_path}", check=False)
+    assert proc.returncode != 0 and "n_robot" in proc.stderr
+    proc = run_cli("flock_torchrl.train", "algorithm.batch_size=big", f"hydra.run.dir={tmp_path}", check=False)
+    assert proc.returncode != 0 and "batch_size" in proc.stderr
+    proc = run_cli("flock_torchrl.train", "policy=greedy", f"hydra.run.dir={tmp_path}", check=False)
+    assert proc.returncode == 2 and "policy='greedy'" in proc.stderr
+
+
+def test_eval_prints_json_metrics_for_checkpoint_and_baselines(tmp_path):
+    run_dir = tmp_path / "run"
+    run_cli("flock_torchrl.train", *SMOKE, "logger=none", f"hydra.run.dir={run_dir}")
+    proc = run_cli("flock_torchrl.evaluate", f"checkpoint={run_dir}/checkpoints/last.pt", "eval.episodes=12",
+                   "eval.num_envs=5", "eval.seed=1", f"hydra.run.dir={tmp_path / 'eval'}")
+    metrics = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert metrics["episodes"] == 12 and metrics["scenario"] == "static"
+    assert {"ccbrr", "ccbro", "mdbrt", "mdbrr", "success", "connectivity", "episode_return"} <= set(metrics)
+    assert (tmp_path / "eval" / "trajectory.png").is_file() and (tmp_path / "eval" / "episode.gif").is_file()
+    proc = run_cli("flock_torchrl.evaluate", "policy=olfati_saber", "env=free", "eval.episodes=32",
+                   "eval.gif=false", f"hydra.run.dir={tmp_path / 'os'}")
+    assert json.loads(proc.stdout.strip().splitlines()[-1])["success"] >= 0.9
