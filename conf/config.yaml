@@ -17,6 +17,7 @@ seed: 0
 device: cpu
 resume: null          # flock-train resume=RUN_DIR continues RUN_DIR from checkpoints/last.pt
 checkpoint: null      # flock-eval checkpoint=PATH | pretrained:<scenario>_<algorithm>
+num_threads: 1        # torch intra-op threads; small MLPs at batch 1024 run best on one (benchmarks/train_throughput.py)
 policy: maddpg        # flock-eval: maddpg (needs checkpoint) | olfati_saber | random
 experiment_name: ${algorithm.name}_${env.scenario}
 

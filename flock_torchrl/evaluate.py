@@ -26,7 +26,7 @@ from flock_torchrl.config import validate_config
 from flock_torchrl.envs import FlockingEnv
 from flock_torchrl.hydra_app import CONFIG_PATH, setup
 from flock_torchrl.metrics import episode_metrics
-from flock_torchrl.trainers.builders import make_env, make_loss
+from flock_torchrl.trainers.builders import make_env, make_loss, set_threads
 from flock_torchrl.trainers.checkpoint import CheckpointError, load_checkpoint
 
 logger = logging.getLogger("flock_torchrl.evaluate")
@@ -96,6 +96,7 @@ def _env_overridden() -> bool:
 
 def run(cfg: DictConfig) -> dict[str, Any]:
     validate_config(cfg)
+    set_threads(cfg.num_threads)
     env_cfg = cfg.env
     policy_name = cfg.policy
     payload = None

@@ -138,6 +138,7 @@ class Config:
     resume: Optional[str] = None
     checkpoint: Optional[str] = None
     policy: str = MISSING
+    num_threads: Optional[int] = None
     experiment_name: str = MISSING
     env: EnvSchema = field(default_factory=EnvSchema)
     algorithm: AlgorithmSchema = field(default_factory=AlgorithmSchema)

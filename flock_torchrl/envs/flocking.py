@@ -10,16 +10,8 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from flock_torchrl.envs.config import FlockingConfig
-from flock_torchrl.envs.dynamics import confine_robots, integrate_robots, move_obstacles, planar_norm
-from flock_torchrl.envs.perception import (
-    build_observation,
-    communication_graph,
-    observation_dim,
-    other_pair_index,
-    pairwise_offsets,
-    shared_perception,
-)
-from flock_torchrl.envs.rewards import reward_terms, weighted_reward
+from flock_torchrl.envs.kernel import Topology, WorldState, geometry, make_stepper, observe
+from flock_torchrl.envs.perception import observation_dim, other_pair_index
 from flock_torchrl.envs.spawn import draw_obstacles, draw_targets, start_positions
 
 logger = logging.getLogger(__name__)
@@ -43,6 +35,7 @@ class FlockingEnv(EnvBase):
         device: torch device of every tensor.
         config: a :class:`FlockingConfig`; keyword ``overrides`` (e.g. ``n_robots=5``) replace its fields.
         validate_actions: raise on non-finite actions (one device sync per step).
+        compile: run the step through ``torch.compile`` (faster after a one-off compile of several seconds).
 
     Examples:
         >>> from flock_torchrl.envs import FlockingEnv
@@ -66,6 +59,7 @@ class FlockingEnv(EnvBase):
         device: torch.device | str = "cpu",
         config: FlockingConfig | None = None,
         validate_actions: bool = True,
+        compile: bool = False,
         **overrides: Any,
     ) -> None:
         if not isinstance(num_envs, int) or num_envs < 1:
@@ -83,9 +77,11 @@ class FlockingEnv(EnvBase):
         self.n_obstacles = self.config.num_obstacles
         self.validate_actions = validate_actions
         self._dtype = torch.get_default_dtype()
-        self._others = other_pair_index(self.n_robots, self.device)
-        self._not_self = ~torch.eye(self.n_robots, dtype=torch.bool, device=self.device).unsqueeze(-1)
-        self._other_mask = self._not_self.to(self._dtype)
+        not_self = ~torch.eye(self.n_robots, dtype=torch.bool, device=self.device).unsqueeze(-1)
+        self._topology = Topology(other_pair_index(self.n_robots, self.device), not_self, not_self.to(self._dtype))
+        # torch.compile fuses the step's few hundred small ops: ~5x faster at 1 env, ~1.6x at 1024 (bench_env.py),
+        # for a one-off compile of about 10 s per (num_envs, n_robots, n_obstacles, scenario).
+        self._stepper = make_stepper(self._topology, self.config, compile=compile)
         self._starts = start_positions(self.config, self.device, self._dtype)
         self._make_specs()
         self._allocate_state()
@@ -154,9 +150,8 @@ class FlockingEnv(EnvBase):
             idx = mask.reshape(self.num_envs).nonzero().squeeze(-1)
         if idx.numel():
             self._respawn(idx)
-        geometry = self._geometry()
         flags = torch.zeros(self.num_envs, 1, dtype=torch.bool, device=self.device)
-        return self._output(geometry, flags, flags, reward=None)
+        return self._output(self._observe_current(), flags, flags, reward=None)
 
     def _respawn(self, idx: torch.Tensor) -> None:
         """Draws new episodes for the envs in ``idx``; out of place, so earlier outputs never change."""
@@ -185,30 +180,25 @@ class FlockingEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get(("agents", "action"))
         self._check_action(action)
-        cfg = self.config
-        vel_before = self._vel
-        pos, vel = integrate_robots(
-            self._pos, vel_before, action.to(self._dtype).permute(1, 2, 0),
-            mass=cfg.robot_mass, dt=cfg.dt, max_accel=cfg.max_accel, max_speed=cfg.max_speed,
+        self._pos, self._vel, obstacle_pos, obstacle_vel, observation, reward, self._info = self._stepper(
+            self._pos, self._vel, self._obstacle_pos, self._obstacle_vel, self._target,
+            action.to(self._dtype).permute(1, 2, 0),
         )
-        self._pos, self._vel = confine_robots(pos, vel, cfg.arena_half_size, cfg.wall_zero_velocity)
-        if cfg.dynamic_obstacles and self.n_obstacles:
-            self._obstacle_pos, self._obstacle_vel = move_obstacles(
-                self._obstacle_pos, self._obstacle_vel, cfg.dt, cfg.arena_half_size
-            )
+        if self.config.dynamic_obstacles and self.n_obstacles:
+            self._obstacle_pos, self._obstacle_vel = obstacle_pos, obstacle_vel
             self._refresh_public_world()
         self._steps = self._steps + 1
-        geometry = self._geometry()
-        terms = reward_terms(
-            cfg, geometry["dist_to_target"], geometry["robot_dist"], self._other_mask,
-            geometry["obstacle_dist"], vel_before, self._vel,
-        )
-        self._info = {key: value.T.unsqueeze(-1) for key, value in terms.items()}
-        reward = weighted_reward(terms, cfg.reward).T.unsqueeze(-1)
-        truncated = self._steps >= cfg.max_steps
-        return self._output(geometry, torch.zeros_like(truncated), truncated, reward=reward)
+        truncated = self._steps >= self.config.max_steps
+        return self._output(observation, torch.zeros_like(truncated), truncated, reward=reward)
 
     # ------------------------------------------------------------------ helpers
+    def _world(self) -> WorldState:
+        return WorldState(self._pos, self._vel, self._obstacle_pos, self._obstacle_vel, self._target)
+
+    def _observe_current(self) -> torch.Tensor:
+        world = self._world()
+        return observe(world, geometry(world), self._topology, self.config)
+
     def _check_action(self, action: torch.Tensor) -> None:
         expected = (self.num_envs, self.n_robots, 2)
         if tuple(action.shape) != expected:
@@ -218,37 +208,15 @@ class FlockingEnv(EnvBase):
                 bad = (~torch.isfinite(action).flatten(1).all(1)).nonzero().squeeze(-1).tolist()
                 raise ValueError(f"non-finite (NaN or inf) action in env(s) {bad}")
 
-    def _geometry(self) -> dict[str, torch.Tensor]:
-        robot_offsets = pairwise_offsets(self._pos, self._pos)
-        obstacle_offsets = pairwise_offsets(self._pos, self._obstacle_pos)
-        target_offsets = self._target - self._pos
-        return {
-            "target_offsets": target_offsets,
-            "robot_offsets": robot_offsets,
-            "obstacle_offsets": obstacle_offsets,
-            "robot_dist": planar_norm(robot_offsets),
-            "obstacle_dist": planar_norm(obstacle_offsets),
-            "dist_to_target": planar_norm(target_offsets),
-        }
-
-    def _observation(self, geometry: dict[str, torch.Tensor]) -> torch.Tensor:
-        cfg = self.config
-        adjacency = communication_graph(geometry["robot_dist"], cfg.rho_c, self._not_self)
-        seen = shared_perception(adjacency, geometry["obstacle_dist"], cfg.rho_p)
-        return build_observation(
-            self._pos, self._vel, geometry["target_offsets"], geometry["robot_offsets"],
-            geometry["obstacle_offsets"], self._obstacle_vel, seen, self._others,
-        )
-
     def _output(
         self,
-        geometry: dict[str, torch.Tensor],
+        observation: torch.Tensor,
         terminated: torch.Tensor,
         truncated: torch.Tensor,
         reward: torch.Tensor | None,
     ) -> TensorDictBase:
         b, n = self.num_envs, self.n_robots
-        agents: dict[str, Any] = {"observation": self._observation(geometry), "info": dict(self._info)}
+        agents: dict[str, Any] = {"observation": observation, "info": dict(self._info)}
         if reward is not None:
             agents["reward"] = reward
         source = {
@@ -298,7 +266,7 @@ class FlockingEnv(EnvBase):
             setattr(self, layout[key], value.permute(1, 2, 0).contiguous())
         self._refresh_public_world()
         flags = torch.zeros(self.num_envs, 1, dtype=torch.bool, device=self.device)
-        return self._output(self._geometry(), flags, flags, reward=None)
+        return self._output(self._observe_current(), flags, flags, reward=None)
 
     # ------------------------------------------------------------------ public state views
     @property

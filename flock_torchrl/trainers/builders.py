@@ -105,6 +105,13 @@ def make_beta_scheduler(cfg: DictConfig, buffer: TensorDictReplayBuffer) -> Line
                            num_steps=total_update_rounds(cfg))
 
 
+def set_threads(num_threads: int | None) -> None:
+    if num_threads is not None:
+        if num_threads < 1:
+            raise ValueError(f"config key num_threads={num_threads!r} must be >= 1 or null")
+        torch.set_num_threads(num_threads)
+
+
 def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
     if torch.cuda.is_available():

@@ -30,9 +30,11 @@ from flock_torchrl.trainers.builders import (
     make_optimizers,
     make_replay,
     seed_everything,
+    set_threads,
 )
 from flock_torchrl.trainers.checkpoint import load_replay_state, replay_state, save_checkpoint
 from flock_torchrl.trainers.logging import RunLogger
+from flock_torchrl.trainers.timing import PhaseTimer
 
 logger = logging.getLogger(__name__)
 REWARD_TERMS = ("reward_goal", "reward_separation", "reward_cohesion", "reward_obstacle", "reward_smooth")
@@ -56,6 +58,7 @@ class MADDPGTrainer:
     def __init__(self, cfg: DictConfig, run_dir: str | Path) -> None:
         self.cfg = cfg
         self.run_dir = Path(run_dir)
+        set_threads(cfg.num_threads)
         seed_everything(cfg.seed)
         self.env = make_env(cfg.env, num_envs=cfg.env.num_envs, seed=cfg.seed, device=cfg.device)
         self.eval_env = make_env(cfg.env, num_envs=cfg.train.eval_episodes, seed=cfg.eval.seed, device=cfg.device)
@@ -73,14 +76,16 @@ class MADDPGTrainer:
         self._round_stats: list[torch.Tensor] = []
         self._last_eval: dict[str, float] = {}
         self._clock = (time.perf_counter(), 0)
+        self.timer = PhaseTimer()
 
     # ------------------------------------------------------------------ collection
     def collect_step(self) -> int:
         """One batched env step with exploration; stores the transitions. Returns the episodes finished."""
-        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        with self.timer("env"), torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
             self._td = self.policy(self._td)
             step_td, self._td = self.env.step_and_maybe_reset(self._td)
-        self.buffer.extend(step_td.select(*TRANSITION_KEYS))
+        with self.timer("replay_write"):
+            self.buffer.extend(step_td.select(*TRANSITION_KEYS))
         batch = self.env.num_envs
         self.noise.step(batch)
         self.counters.transitions += batch
@@ -111,7 +116,9 @@ class MADDPGTrainer:
         self._clock = (now, transitions)
         means["train/exploration_sigma"] = float(self.noise.sigma)
         means.update(self._drain_round_stats())
-        self.logger.log_scalars(means, step=self.counters.episodes)
+        means.update({f"perf/share_{phase}": share for phase, share in self.timer.shares().items()})
+        with self.timer("logging"):
+            self.logger.log_scalars(means, step=self.counters.episodes)
 
     # ------------------------------------------------------------------ updates
     def updates_due(self) -> bool:
@@ -125,16 +132,21 @@ class MADDPGTrainer:
         stats = []
         for agent in range(self.loss.n_agents):
             if batch is None or per_agent_sample:
-                batch = self.buffer.sample()
-            value_loss, abs_td_error = self.loss.value_loss(batch, agent=agent)
+                with self.timer("replay_sample"):
+                    batch = self.buffer.sample()
+            with self.timer("update"):
+                value_loss, abs_td_error = self.loss.value_loss(batch, agent=agent)
             if prioritized:
-                self.buffer.update_priority(batch["index"], abs_td_error)
-            critic_grad = self.optimizers.step_critic(agent, value_loss)
-            actor_loss = self.loss.actor_loss(batch, agent=agent)
-            actor_grad = self.optimizers.step_actor(agent, actor_loss)
+                with self.timer("replay_priority"):
+                    self.buffer.update_priority(batch["index"], abs_td_error)
+            with self.timer("update"):
+                critic_grad = self.optimizers.step_critic(agent, value_loss)
+                actor_loss = self.loss.actor_loss(batch, agent=agent)
+                actor_grad = self.optimizers.step_actor(agent, actor_loss)
             stats.append(torch.stack([value_loss.detach(), actor_loss.detach(), abs_td_error.mean(),
                                       abs_td_error.max(), critic_grad.detach(), actor_grad.detach()]))
-        self.target_updater.step()
+        with self.timer("update"):
+            self.target_updater.step()
         if self.beta_scheduler is not None:
             self.beta_scheduler.step()
         self._round_stats.append(torch.stack(stats))
@@ -159,6 +171,10 @@ class MADDPGTrainer:
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, with_figure: bool) -> dict[str, float]:
         """Deterministic policy on ``train.eval_episodes`` fresh episodes (the same ones at every evaluation)."""
+        with self.timer("evaluation"):
+            return self._evaluate(with_figure)
+
+    def _evaluate(self, with_figure: bool) -> dict[str, float]:
         self.eval_env.set_seed(self.cfg.eval.seed)
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             rollout = self.eval_env.rollout(self.cfg.env.max_steps, self.loss.actor_network)
@@ -208,6 +224,10 @@ class MADDPGTrainer:
 
     def save(self) -> Path:
         """``checkpoints/last.pt`` (with the buffer unless ``train.save_buffer=false``) and a periodic copy."""
+        with self.timer("checkpoint"):
+            return self._save()
+
+    def _save(self) -> Path:
         directory = self.run_dir / "checkpoints"
         path = save_checkpoint(self.state(with_buffer=self.cfg.train.save_buffer), directory / "last.pt")
         save_checkpoint(self.state(with_buffer=False), directory / f"episode_{self.counters.episodes:07d}.pt")

@@ -1,0 +1,105 @@
+"""The simulator's tensor program: one step (and one observation) as pure functions of env-last tensors.
+
+Keeping this free of TensorDict and Python state lets :class:`~flock_torchrl.envs.FlockingEnv` run it eagerly
+or through ``torch.compile`` (``FlockingEnv(compile=True)``), which fuses its few hundred small ops.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from flock_torchrl.envs.config import FlockingConfig
+from flock_torchrl.envs.dynamics import confine_robots, integrate_robots, move_obstacles, planar_norm
+from flock_torchrl.envs.perception import build_observation, communication_graph, pairwise_offsets, shared_perception
+from flock_torchrl.envs.rewards import reward_terms, weighted_reward
+
+
+@dataclass(frozen=True)
+class WorldState:
+    """The true state in the env-last layout: robots ``[N, 2, B]``, obstacles ``[M, 2, B]``, target ``[1, 2, B]``."""
+
+    pos: torch.Tensor
+    vel: torch.Tensor
+    obstacle_pos: torch.Tensor
+    obstacle_vel: torch.Tensor
+    target: torch.Tensor
+
+
+@dataclass(frozen=True)
+class Topology:
+    """Constant index tensors of a team of N robots."""
+
+    others: torch.Tensor  # flat (i, j != i) pair indices, see perception.other_pair_index
+    not_self: torch.Tensor  # [N, N, 1] bool
+    other_mask: torch.Tensor  # [N, N, 1] float
+
+
+def geometry(world: WorldState) -> dict[str, torch.Tensor]:
+    robot_offsets = pairwise_offsets(world.pos, world.pos)
+    obstacle_offsets = pairwise_offsets(world.pos, world.obstacle_pos)
+    target_offsets = world.target - world.pos
+    return {
+        "target_offsets": target_offsets,
+        "robot_offsets": robot_offsets,
+        "obstacle_offsets": obstacle_offsets,
+        "robot_dist": planar_norm(robot_offsets),
+        "obstacle_dist": planar_norm(obstacle_offsets),
+        "dist_to_target": planar_norm(target_offsets),
+    }
+
+
+def observe(world: WorldState, geo: dict[str, torch.Tensor], topology: Topology, config: FlockingConfig) -> torch.Tensor:
+    """Observations ``[B, N, obs_dim]`` of the state ``world`` (with shared perception, Fig. 2)."""
+    adjacency = communication_graph(geo["robot_dist"], config.rho_c, topology.not_self)
+    seen = shared_perception(adjacency, geo["obstacle_dist"], config.rho_p)
+    return build_observation(
+        world.pos, world.vel, geo["target_offsets"], geo["robot_offsets"], geo["obstacle_offsets"],
+        world.obstacle_vel, seen, topology.others,
+    )
+
+
+def advance(
+    world: WorldState, action: torch.Tensor, topology: Topology, config: FlockingConfig
+) -> tuple[WorldState, torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+    """One step: eq. (1) dynamics, walls, moving obstacles, then observation and rewards on the new state.
+
+    Args:
+        world: the state before the step.  action: forces ``[N, 2, B]`` (env-last).
+
+    Returns:
+        ``(new_world, observation [B, N, F], reward [B, N, 1], terms {name: [B, N, 1]})``.
+    """
+    pos, vel = integrate_robots(
+        world.pos, world.vel, action, mass=config.robot_mass, dt=config.dt,
+        max_accel=config.max_accel, max_speed=config.max_speed,
+    )
+    pos, vel = confine_robots(pos, vel, config.arena_half_size, config.wall_zero_velocity)
+    obstacle_pos, obstacle_vel = world.obstacle_pos, world.obstacle_vel
+    if config.dynamic_obstacles and obstacle_pos.shape[0]:
+        obstacle_pos, obstacle_vel = move_obstacles(obstacle_pos, obstacle_vel, config.dt, config.arena_half_size)
+    new_world = WorldState(pos, vel, obstacle_pos, obstacle_vel, world.target)
+    geo = geometry(new_world)
+    terms = reward_terms(
+        config, geo["dist_to_target"], geo["robot_dist"], topology.other_mask, geo["obstacle_dist"], world.vel, vel
+    )
+    reward = weighted_reward(terms, config.reward).T.unsqueeze(-1)
+    terms_public = {key: value.T.unsqueeze(-1) for key, value in terms.items()}
+    return new_world, observe(new_world, geo, topology, config), reward, terms_public
+
+
+def make_stepper(topology: Topology, config: FlockingConfig, compile: bool = False):
+    """``step(pos, vel, obstacle_pos, obstacle_vel, target, action) -> (pos, vel, obstacle_pos, obstacle_vel,
+    observation, reward, terms)`` with the constants bound.
+
+    Only tensors cross the function boundary, so a compiled step guards on nothing but their shapes
+    (guarding on the config dataclass instead costs more than the fused kernel saves).
+    """
+
+    def step(pos, vel, obstacle_pos, obstacle_vel, target, action):  # noqa: ANN001, ANN202
+        world, observation, reward, terms = advance(
+            WorldState(pos, vel, obstacle_pos, obstacle_vel, target), action, topology, config
+        )
+        return world.pos, world.vel, world.obstacle_pos, world.obstacle_vel, observation, reward, terms
+
+    return torch.compile(step, dynamic=False) if compile else step
