@@ -53,7 +53,7 @@ from plain_torch_flocking import PlainTorchFlocking, PlainTorchFlockingEnvLast  
 from flock_torchrl.envs import FlockingEnv  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "env.json"
-IMPLS = ("flocking", "flocking_rollout", "flocking_raw", "plain_torch", "plain_torch_envlast", "vmas")
+IMPLS = ("flocking", "flocking_compiled", "flocking_rollout", "flocking_raw", "plain_torch", "plain_torch_envlast", "vmas")
 # Goals the project reports against (measured, never assumed).
 GOALS = {"flocking_at_1024_min": 1_000_000, "vs_vmas_at_1024_min": 25.0, "vs_plain_at_1024_min": 0.5,
          "flocking_at_1_min": 3_000}
@@ -67,8 +67,8 @@ def fixed_action(num_envs: int, n_robots: int, max_force: float, device: str, se
 
 
 # ----------------------------------------------------------------------------- runners
-def make_flocking(num_envs: int, args: argparse.Namespace) -> Runner:
-    env = FlockingEnv(num_envs=num_envs, scenario=args.scenario, seed=0, device=args.device)
+def make_flocking(num_envs: int, args: argparse.Namespace, compile_kernel: bool = False) -> Runner:
+    env = FlockingEnv(num_envs=num_envs, scenario=args.scenario, seed=0, device=args.device, compile_kernel=compile_kernel)
     action = fixed_action(num_envs, env.n_robots, env.config.max_force, args.device)
     state = {"td": env.reset()}
 
@@ -158,6 +158,7 @@ def make_vmas(num_envs: int, args: argparse.Namespace) -> Runner:
 
 FACTORIES: dict[str, Callable[[int, argparse.Namespace], Runner]] = {
     "flocking": make_flocking,
+    "flocking_compiled": lambda num_envs, args: make_flocking(num_envs, args, compile_kernel=True),
     "flocking_rollout": make_flocking_rollout,
     "flocking_raw": make_flocking_raw,
     "plain_torch": make_plain,
@@ -203,6 +204,8 @@ def summarize(num_envs: int, samples: dict[str, dict[str, list[float]]], clock: 
     row.update({f"{name}_steps_per_s": med[name] for name in IMPLS})
     row["ratio_flocking_plain"] = ratio(med["flocking"], med["plain_torch"])
     row["ratio_flocking_vmas"] = ratio(med["flocking"], med["vmas"])
+    row["ratio_flocking_compiled_plain"] = ratio(med["flocking_compiled"], med["plain_torch"])
+    row["ratio_flocking_compiled_vmas"] = ratio(med["flocking_compiled"], med["vmas"])
     row["ratio_flocking_plain_envlast"] = ratio(med["flocking"], med["plain_torch_envlast"])
     row["ratio_flocking_raw_plain"] = ratio(med["flocking_raw"], med["plain_torch"])
     row["ratio_flocking_raw_plain_envlast"] = ratio(med["flocking_raw"], med["plain_torch_envlast"])
@@ -222,8 +225,11 @@ def evaluate_goals(rows: list[dict]) -> dict:
         goals["vs_vmas_at_1024"] = _goal(r["ratio_flocking_vmas"], GOALS["vs_vmas_at_1024_min"])
         goals["vs_plain_at_1024"] = _goal(r["ratio_flocking_plain"], GOALS["vs_plain_at_1024_min"])
         goals["vs_plain_envlast_at_1024"] = _goal(r["ratio_flocking_plain_envlast"], GOALS["vs_plain_at_1024_min"])
+        goals["compiled_at_1024"] = _goal(r["flocking_compiled_steps_per_s"], GOALS["flocking_at_1024_min"])
+        goals["vs_vmas_compiled_at_1024"] = _goal(r["ratio_flocking_compiled_vmas"], GOALS["vs_vmas_at_1024_min"])
     if 1 in by_b:
         goals["flocking_at_1"] = _goal(by_b[1]["flocking_steps_per_s"], GOALS["flocking_at_1_min"])
+        goals["compiled_at_1"] = _goal(by_b[1]["flocking_compiled_steps_per_s"], GOALS["flocking_at_1_min"])
     return goals
 
 
@@ -292,12 +298,14 @@ def markdown(rows: list[dict], threads: int, clock: str) -> str:
         "",
         "Extra FlockingEnv paths (env-steps/s, median)",
         "",
-        "| B | step_and_maybe_reset | rollout | raw _step/_reset (no EnvBase) | raw/plain | raw/plain env-last |",
-        "|---:|---:|---:|---:|---:|---:|",
+        "| B | step_and_maybe_reset | compile_kernel=True | compiled/VMAS | rollout | raw _step/_reset (no EnvBase) "
+        "| raw/plain | raw/plain env-last |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['num_envs']} | {_fmt(r['flocking_steps_per_s'])} | {_fmt(r['flocking_rollout_steps_per_s'])} | "
+            f"| {r['num_envs']} | {_fmt(r['flocking_steps_per_s'])} | {_fmt(r['flocking_compiled_steps_per_s'])} | "
+            f"{_fmt(r['ratio_flocking_compiled_vmas'], True)} | {_fmt(r['flocking_rollout_steps_per_s'])} | "
             f"{_fmt(r['flocking_raw_steps_per_s'])} | {_fmt(r['ratio_flocking_raw_plain'], True)} | "
             f"{_fmt(r['ratio_flocking_raw_plain_envlast'], True)} |"
         )

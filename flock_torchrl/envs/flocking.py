@@ -35,7 +35,9 @@ class FlockingEnv(EnvBase):
         device: torch device of every tensor.
         config: a :class:`FlockingConfig`; keyword ``overrides`` (e.g. ``n_robots=5``) replace its fields.
         validate_actions: raise on non-finite actions (one device sync per step).
-        compile: run the step through ``torch.compile`` (faster after a one-off compile of several seconds).
+        compile_kernel: run the step's tensor kernel through ``torch.compile`` (faster after a one-off compile of
+            several seconds). Not TorchRL's ``compile=True``, which compiles the whole ``EnvBase.step`` and
+            breaks its graph at every TensorDict operation.
 
     Examples:
         >>> from flock_torchrl.envs import FlockingEnv
@@ -59,7 +61,7 @@ class FlockingEnv(EnvBase):
         device: torch.device | str = "cpu",
         config: FlockingConfig | None = None,
         validate_actions: bool = True,
-        compile: bool = False,
+        compile_kernel: bool = False,
         **overrides: Any,
     ) -> None:
         if not isinstance(num_envs, int) or num_envs < 1:
@@ -81,7 +83,7 @@ class FlockingEnv(EnvBase):
         self._topology = Topology(other_pair_index(self.n_robots, self.device), not_self, not_self.to(self._dtype))
         # torch.compile fuses the step's few hundred small ops: ~5x faster at 1 env, ~1.6x at 1024 (bench_env.py),
         # for a one-off compile of about 10 s per (num_envs, n_robots, n_obstacles, scenario).
-        self._stepper = make_stepper(self._topology, self.config, compile=compile)
+        self._stepper = make_stepper(self._topology, self.config, compile=compile_kernel)
         self._starts = start_positions(self.config, self.device, self._dtype)
         self._make_specs()
         self._allocate_state()

@@ -312,3 +312,17 @@ def test_runs_on_cuda():
     td = env.rollout(10)
     assert td.device.type == "cuda"
     check_env_specs(env)
+
+
+@pytest.mark.integration
+def test_compiled_kernel_matches_eager():
+    def run(compile_kernel):
+        env = FlockingEnv(num_envs=4, scenario="dynamic", seed=2, compile_kernel=compile_kernel)
+        torch.manual_seed(0)
+        return env.rollout(70, break_when_any_done=False)
+
+    eager, compiled = run(False), run(True)
+    torch.testing.assert_close(compiled["next", "agents", "observation"], eager["next", "agents", "observation"],
+                               atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(compiled["next", "agents", "reward"], eager["next", "agents", "reward"],
+                               atol=1e-3, rtol=1e-3)

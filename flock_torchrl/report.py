@@ -1,0 +1,200 @@
+"""``flock-report``: figures and tables of a sweep, from the runs' TensorBoard event files.
+
+Usage::
+
+    flock-report multirun/2026-12-13_16-00-00 --out docs/figures --table docs/results.md
+
+A run is any directory below the given paths that holds ``.hydra/config.yaml`` and ``tensorboard/``;
+runs are grouped by (scenario, algorithm) and aggregated over seeds (mean and 95% confidence band).
+Runs that are missing tags or still running are used for what they have.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+logger = logging.getLogger("flock_torchrl.report")
+
+CURVES = {
+    "train/episode_return": "episode return",
+    "eval/ccbrr": "CCBRR",
+    "eval/ccbro": "CCBRO",
+    "eval/mdbrt": "MDBRT",
+    "eval/mdbrr": "MDBRR",
+    "eval/success": "success",
+}
+FINAL_KEYS = ("success", "ccbrr", "ccbro", "mdbrt", "mdbrr", "connectivity", "episode_return")
+
+
+@dataclass
+class Run:
+    path: Path
+    scenario: str
+    algorithm: str
+    seed: int
+    scalars: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+
+
+def find_runs(roots: list[Path]) -> list[Run]:
+    runs = []
+    for root in roots:
+        for config_path in sorted(root.rglob(".hydra/config.yaml")):
+            run_dir = config_path.parent.parent
+            config = yaml.safe_load(config_path.read_text())
+            if not (run_dir / "tensorboard").is_dir() or "algorithm" not in config:
+                continue
+            runs.append(Run(run_dir, config["env"]["scenario"], config["algorithm"]["name"], int(config["seed"])))
+    return runs
+
+
+def load_scalars(run: Run) -> Run:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run.path / "tensorboard"), size_guidance={"scalars": 0})
+    events.Reload()
+    for tag in events.Tags().get("scalars", []):
+        values = events.Scalars(tag)
+        steps = np.array([v.step for v in values], dtype=np.int64)
+        data = np.array([v.value for v in values], dtype=np.float64)
+        order = np.argsort(steps, kind="stable")
+        run.scalars[tag] = (steps[order], data[order])
+    return run
+
+
+def smooth(values: np.ndarray, window: int) -> np.ndarray:
+    """Trailing moving average (the paper's curves are smoothed); the first points average what exists."""
+    if window <= 1 or values.size == 0:
+        return values
+    cumsum = np.cumsum(np.insert(values, 0, 0.0))
+    idx = np.arange(1, values.size + 1)
+    lo = np.maximum(idx - window, 0)
+    return (cumsum[idx] - cumsum[lo]) / (idx - lo)
+
+
+def mean_ci(curves: list[tuple[np.ndarray, np.ndarray]], grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and 95% t-interval half-width over seeds, each seed's curve interpolated on ``grid``."""
+    stacked = []
+    for steps, values in curves:
+        inside = grid <= steps[-1]
+        row = np.full(grid.shape, np.nan)
+        row[inside] = np.interp(grid[inside], steps, values)
+        stacked.append(row)
+    data = np.vstack(stacked)
+    count = np.sum(~np.isnan(data), axis=0)
+    mean = np.nanmean(data, axis=0)
+    std = np.nanstd(data, axis=0, ddof=1) if data.shape[0] > 1 else np.zeros_like(mean)
+    half = np.where(count > 1, _t95(count) * std / np.sqrt(np.maximum(count, 1)), 0.0)
+    return mean, half
+
+
+def _t95(count: np.ndarray) -> np.ndarray:
+    table = {2: 12.706, 3: 4.303, 4: 3.182, 5: 2.776, 6: 2.571, 7: 2.447, 8: 2.365, 9: 2.306, 10: 2.262}
+    return np.array([table.get(int(c), 1.96) for c in np.atleast_1d(count)])
+
+
+def episodes_to_threshold(steps: np.ndarray, values: np.ndarray, fraction: float = 0.9, window: int = 5) -> float:
+    """First episode at which the smoothed curve reaches ``fraction`` of the way from its start to its end.
+
+    Returns are negative, so "90% of the final return" is read as 90% of the improvement from the first
+    logged value to the final one (the smoothed mean of the last ``window`` points).
+    """
+    if values.size < 2:
+        return math.nan
+    curve = smooth(values, window)
+    start, final = curve[0], curve[-window:].mean()
+    threshold = start + fraction * (final - start)
+    reached = np.nonzero(curve >= threshold if final >= start else curve <= threshold)[0]
+    return float(steps[reached[0]]) if reached.size else math.nan
+
+
+def plot_scenario(scenario: str, runs: list[Run], out_dir: Path, window: int) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 3, figsize=(13, 7), constrained_layout=True)
+    for ax, (tag, label) in zip(axes.ravel(), CURVES.items()):
+        for algorithm in sorted({r.algorithm for r in runs}):
+            curves = [r.scalars[tag] for r in runs if r.algorithm == algorithm and tag in r.scalars]
+            if not curves:
+                continue
+            curves = [(s, smooth(v, window)) for s, v in curves]
+            grid = np.unique(np.concatenate([s for s, _ in curves]))
+            mean, half = mean_ci(curves, grid)
+            ax.plot(grid, mean, label=f"{algorithm} (n={len(curves)})")
+            ax.fill_between(grid, mean - half, mean + half, alpha=0.25)
+        ax.set_title(label)
+        ax.set_xlabel("episode")
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend()
+    fig.suptitle(f"scenario: {scenario} (mean and 95% CI over seeds, moving average {window})")
+    path = out_dir / f"learning_curves_{scenario}.png"
+    fig.savefig(path, dpi=100)
+    fig.savefig(path.with_suffix(".svg"))
+    plt.close(fig)
+    return path
+
+
+def summary_table(runs: list[Run]) -> str:
+    rows = ["| scenario | algorithm | seeds | episodes to 90% | " + " | ".join(FINAL_KEYS) + " |",
+            "|---" * (4 + len(FINAL_KEYS)) + "|"]
+    ratios = []
+    for scenario in sorted({r.scenario for r in runs}):
+        conv = {}
+        for algorithm in sorted({r.algorithm for r in runs if r.scenario == scenario}):
+            group = [r for r in runs if r.scenario == scenario and r.algorithm == algorithm]
+            episodes = [episodes_to_threshold(*r.scalars["train/episode_return"])
+                        for r in group if "train/episode_return" in r.scalars]
+            conv[algorithm] = _fmt(episodes, digits=0)
+            finals = [_fmt([r.scalars[f"eval/{k}"][1][-1] for r in group if f"eval/{k}" in r.scalars]) for k in FINAL_KEYS]
+            rows.append(f"| {scenario} | {algorithm} | {len(group)} | {conv[algorithm][0]} | " + " | ".join(f[0] for f in finals) + " |")
+            conv[algorithm] = np.nanmean(episodes) if episodes else math.nan
+        if "per_maddpg" in conv and "maddpg" in conv and conv["maddpg"]:
+            ratios.append(f"| {scenario} | {conv['per_maddpg'] / conv['maddpg']:.2f} |")
+    table = "\n".join(rows)
+    if ratios:
+        table += "\n\n| scenario | PER-MADDPG / MADDPG episodes to 90% |\n|---|---|\n" + "\n".join(ratios)
+    return table
+
+
+def _fmt(values: list[float], digits: int = 3) -> tuple[str, float]:
+    values = np.array([v for v in values if not math.isnan(v)], dtype=np.float64)
+    if values.size == 0:
+        return "n/a", math.nan
+    mean = values.mean()
+    if values.size == 1:
+        return f"{mean:.{digits}f}", mean
+    half = _t95(np.array([values.size]))[0] * values.std(ddof=1) / math.sqrt(values.size)
+    return f"{mean:.{digits}f} ± {half:.{digits}f}", mean
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="flock-report", description=__doc__.split("\n")[0])
+    parser.add_argument("paths", nargs="+", type=Path, help="sweep or run directories")
+    parser.add_argument("--out", type=Path, default=Path("docs/figures"), help="figure directory")
+    parser.add_argument("--table", type=Path, default=None, help="write the Markdown table here")
+    parser.add_argument("--window", type=int, default=10, help="moving-average window (logged points)")
+    args = parser.parse_args(argv)
+    runs = [load_scalars(r) for r in find_runs(args.paths)]
+    if not runs:
+        raise SystemExit(f"error: no runs (directories with .hydra/config.yaml and tensorboard/) under {args.paths}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    for scenario in sorted({r.scenario for r in runs}):
+        path = plot_scenario(scenario, [r for r in runs if r.scenario == scenario], args.out, args.window)
+        print(f"wrote {path}")
+    table = summary_table(runs)
+    if args.table:
+        args.table.parent.mkdir(parents=True, exist_ok=True)
+        args.table.write_text(table + "\n")
+    print(table)
+
+
+if __name__ == "__main__":
+    main()
