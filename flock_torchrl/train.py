@@ -29,7 +29,11 @@ def resumed_config(cfg: DictConfig) -> tuple[DictConfig, dict]:
     """The saved run's config (with this command's other overrides applied) and its checkpoint."""
     path = Path(cfg.resume) / "checkpoints" / "last.pt"
     payload = load_checkpoint(path, map_location=cfg.device)
-    saved = OmegaConf.create(payload["config"])
+    # Start from today's schema and defaults so that keys added since the run started get their defaults.
+    saved_values = OmegaConf.create(payload["config"])
+    saved = cfg.copy()
+    saved.merge_with(saved_values)
+    saved.replay.sampler = saved_values.replay.sampler  # a different sampler's arguments must not mix in
     overrides = [o for o in HydraConfig.get().overrides.task if not o.startswith(("resume=", "hydra."))]
     saved.merge_with(OmegaConf.from_dotlist([o.lstrip("+") for o in overrides if "=" in o and "/" not in o.split("=")[0]]))
     saved.resume = str(cfg.resume)

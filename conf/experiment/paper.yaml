@@ -4,6 +4,7 @@ train:
   episodes: 60000
   eval_every: 2000        # (ours) episodes between evaluations
   eval_episodes: 100
+  eval_seed: 1000          # (ours) in-training evaluation episodes; flock-eval uses eval.seed (123)
   checkpoint_every: 2000
   keep_checkpoints: 3
   save_buffer: true

@@ -4,6 +4,7 @@ train:
   episodes: 6000
   eval_every: 1000
   eval_episodes: 50
+  eval_seed: 1000          # (ours) in-training evaluation episodes; flock-eval uses eval.seed (123)
   checkpoint_every: 1000
   keep_checkpoints: 2
   save_buffer: true

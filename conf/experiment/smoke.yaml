@@ -12,6 +12,7 @@ train:
   episodes: 80
   eval_every: 40
   eval_episodes: 8
+  eval_seed: 1000          # (ours) in-training evaluation episodes; flock-eval uses eval.seed (123)
   checkpoint_every: 40
   keep_checkpoints: 2
   save_buffer: true

@@ -113,6 +113,7 @@ class TrainSchema:
     episodes: int = MISSING
     eval_every: int = MISSING
     eval_episodes: int = MISSING
+    eval_seed: int = MISSING
     checkpoint_every: int = MISSING
     keep_checkpoints: int = MISSING
     save_buffer: bool = MISSING

@@ -61,7 +61,7 @@ class MADDPGTrainer:
         set_threads(cfg.num_threads)
         seed_everything(cfg.seed)
         self.env = make_env(cfg.env, num_envs=cfg.env.num_envs, seed=cfg.seed, device=cfg.device)
-        self.eval_env = make_env(cfg.env, num_envs=cfg.train.eval_episodes, seed=cfg.eval.seed, device=cfg.device)
+        self.eval_env = make_env(cfg.env, num_envs=cfg.train.eval_episodes, seed=cfg.train.eval_seed, device=cfg.device)
         self.loss = make_loss(cfg, self.env)
         self.optimizers = make_optimizers(cfg, self.loss)
         self.target_updater = ForeachSoftUpdate(self.loss, tau=cfg.algorithm.tau)
@@ -175,7 +175,7 @@ class MADDPGTrainer:
             return self._evaluate(with_figure)
 
     def _evaluate(self, with_figure: bool) -> dict[str, float]:
-        self.eval_env.set_seed(self.cfg.eval.seed)
+        self.eval_env.set_seed(self.cfg.train.eval_seed)
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             rollout = self.eval_env.rollout(self.cfg.env.max_steps, self.loss.actor_network)
         metrics = episode_metrics(rollout, self.eval_env.config)

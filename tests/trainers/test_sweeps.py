@@ -1,0 +1,38 @@
+"""Multirun sweeps on real launchers: each run gets its own self-contained directory."""
+import pytest
+import torch
+
+from tests.trainers.conftest import run_cli
+
+pytestmark = pytest.mark.integration
+
+TINY = ["experiment=smoke", "env.num_envs=10", "train.episodes=40", "train.eval_every=40",
+        "train.checkpoint_every=40", "logger=none", "train.progress=false"]
+
+
+@pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
+def test_sweep_runs_every_combination(tmp_path, launcher):
+    extra = ["hydra.launcher.n_jobs=2"] if launcher == "joblib" else ["hydra.launcher.timeout_min=10"]
+    run_cli("flock_torchrl.train", "-m", *TINY, "algorithm=maddpg,per_maddpg", "seed=0,1",
+            f"hydra/launcher={launcher}", *extra, f"hydra.sweep.dir={tmp_path}")
+    runs = sorted(p.name for p in tmp_path.iterdir() if p.is_dir() and not p.name.startswith("."))
+    expected = ["maddpg_static_seed0", "maddpg_static_seed1", "per_maddpg_static_seed0", "per_maddpg_static_seed1"]
+    assert [r for r in runs if r in expected] == expected
+    for name in expected:
+        payload = torch.load(tmp_path / name / "checkpoints" / "last.pt", weights_only=True)
+        assert payload["counters"]["episodes"] == 40
+        assert payload["config"]["seed"] == int(name[-1])
+        assert (tmp_path / name / ".hydra" / "config.yaml").is_file()
+
+
+def test_slurm_preset_composes(compose_config):
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from flock_torchrl.hydra_app import CONFIG_PATH
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=CONFIG_PATH, version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["hydra/launcher=slurm"], return_hydra_config=True)
+    GlobalHydra.instance().clear()
+    assert cfg.hydra.launcher.cpus_per_task == 2 and "SlurmLauncher" in cfg.hydra.launcher._target_
