@@ -10,3 +10,6 @@ sampler:
   beta: 0.5
   eps: 1.0e-6
   reduction: max           # td_error is [K, N]; only critic i's column is used in per-agent sampling
+  normalize_by: batch      # IS weights / max over the batch (paper); "global": / the weight of the lowest rank
+  rerank_every: 100        # (ours) the ranking may lag <= 100 priority updates; 1 = exact (~3x the cost, docs/replay.md)
+  exact: false

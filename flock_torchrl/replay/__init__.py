@@ -1,0 +1,10 @@
+"""Rank-based prioritized experience replay for TorchRL (paper §IV.A.2, SPEC §5).
+
+Depends on torch, torchrl, tensordict and numpy only.
+"""
+from flock_torchrl.replay.buffer import make_rank_based_buffer
+from flock_torchrl.replay.power_law import PowerLawRanks
+from flock_torchrl.replay.rank_index import RankIndex
+from flock_torchrl.replay.rank_sampler import RankBasedSampler
+
+__all__ = ["RankBasedSampler", "PowerLawRanks", "RankIndex", "make_rank_based_buffer"]

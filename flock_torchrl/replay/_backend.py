@@ -1,0 +1,243 @@
+"""Array primitives of the replay hot paths: NumPy on CPU, torch on every other device.
+
+The rank index and the rank law run a few dozen small array operations per sampled batch. On CPU
+they run on NumPy views of the torch tensors: NumPy's vectorized sort is several times faster than
+torch's on one thread, its per-call overhead is about a third of torch's on arrays of ~1e3
+elements, and it never starts a thread pool (torch's parallel ``searchsorted`` collapses on a
+loaded machine). The torch backend runs the same code on CUDA. Both expose the same methods, and
+the calling code only uses syntax the two array types share (indexing, arithmetic, ``clip``).
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+__all__ = ["Array", "array_ops", "SLOT_BITS", "SLOT_MASK"]
+
+Array = Any  # np.ndarray on CPU, torch.Tensor elsewhere
+SLOT_BITS = 32
+SLOT_MASK = (1 << SLOT_BITS) - 1
+
+_NUMPY_DTYPES = {torch.float32: np.float32, torch.float64: np.float64}
+
+
+class _NumpyOps:
+    """Array primitives on NumPy (CPU)."""
+
+    is_numpy = True
+
+    def __init__(self, device: torch.device) -> None:
+        self.device = device
+
+    @staticmethod
+    def array(values: torch.Tensor | np.ndarray) -> np.ndarray:
+        """An int64 array of ``values`` (a view when possible)."""
+        if isinstance(values, np.ndarray):
+            return values.astype(np.int64, copy=False)
+        return values.detach().to("cpu", torch.int64).contiguous().numpy()
+
+    @staticmethod
+    def view(tensor: torch.Tensor) -> np.ndarray:
+        """A NumPy view of a contiguous CPU tensor (writes go through)."""
+        return tensor.numpy()
+
+    @staticmethod
+    def unique(values: np.ndarray) -> np.ndarray:
+        # Sort-based (np.unique hashes integers in NumPy 2, several times slower here).
+        ordered = np.sort(values)
+        if ordered.size < 2:
+            return ordered
+        keep = np.empty(ordered.size, dtype=bool)
+        keep[0] = True
+        np.not_equal(ordered[1:], ordered[:-1], out=keep[1:])
+        return ordered[keep]
+
+    @staticmethod
+    def make_keys(priorities: np.ndarray, slots: np.ndarray) -> np.ndarray:
+        keys = priorities.astype(np.float32, copy=False).view(np.int32).astype(np.int64)
+        keys <<= SLOT_BITS
+        keys |= slots
+        return keys
+
+    @staticmethod
+    def tensor(array: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(np.ascontiguousarray(array))
+
+    @staticmethod
+    def empty() -> np.ndarray:
+        return np.empty(0, dtype=np.int64)
+
+    @staticmethod
+    def arange(n: int) -> np.ndarray:
+        return np.arange(n, dtype=np.int64)
+
+    @staticmethod
+    def ones_bool(n: int) -> np.ndarray:
+        return np.ones(n, dtype=bool)
+
+    @staticmethod
+    def uninitialized(n: int) -> np.ndarray:
+        return np.empty(n, dtype=np.int64)
+
+    @staticmethod
+    def sort(values: np.ndarray) -> np.ndarray:
+        return np.sort(values)
+
+    @staticmethod
+    def merge(first: np.ndarray, second: np.ndarray) -> np.ndarray:
+        # A stable sort of two sorted runs is a linear merge (timsort).
+        return np.sort(np.concatenate([first, second]), kind="stable")
+
+    @staticmethod
+    def delete(values: np.ndarray, positions: np.ndarray) -> np.ndarray:
+        return np.delete(values, positions)
+
+    @staticmethod
+    def search(values: np.ndarray, queries: np.ndarray, right: bool = False) -> np.ndarray:
+        return np.searchsorted(values, queries, side="right" if right else "left")
+
+    @staticmethod
+    def search_large(values: np.ndarray, queries: np.ndarray) -> np.ndarray:
+        # torch's search is faster than NumPy's on a large, cache-missing array (zero-copy views).
+        return torch.searchsorted(torch.from_numpy(values), torch.from_numpy(queries)).numpy()
+
+    @staticmethod
+    def count_less(values: np.ndarray, queries: np.ndarray) -> np.ndarray:
+        """For each sorted query, how many sorted values are strictly smaller (a stable merge)."""
+        order = np.argsort(np.concatenate([queries, values]), kind="stable")
+        return np.flatnonzero(order < queries.size) - np.arange(queries.size)
+
+    @staticmethod
+    def where(condition: np.ndarray, first: np.ndarray, second: np.ndarray) -> np.ndarray:
+        return np.where(condition, first, second)
+
+    @staticmethod
+    def uniforms(n: int, generator: torch.Generator | None) -> tuple[np.ndarray, np.ndarray]:
+        """``n`` float64 uniforms and a random permutation of ``n``, from torch's RNG."""
+        rng_device = generator.device if generator is not None else "cpu"
+        uniform = torch.rand(n, dtype=torch.float64, device=rng_device, generator=generator)
+        order = torch.randperm(n, device=rng_device, generator=generator)
+        return uniform.cpu().numpy(), order.cpu().numpy()
+
+    @staticmethod
+    def arange_float(n: int) -> np.ndarray:
+        return np.arange(n, dtype=np.float64)
+
+    @staticmethod
+    def as_float64(values: np.ndarray) -> np.ndarray:
+        return values.astype(np.float64)
+
+    @staticmethod
+    def ones_float64(n: int) -> np.ndarray:
+        return np.ones(n, dtype=np.float64)
+
+    @staticmethod
+    def as_dtype(values: np.ndarray, dtype: torch.dtype) -> np.ndarray:
+        return values.astype(_NUMPY_DTYPES[dtype], copy=False)
+
+    @staticmethod
+    def all(mask: np.ndarray) -> bool:
+        return bool(mask.all())
+
+
+class _TorchOps:
+    """The same primitives on torch tensors (any device)."""
+
+    is_numpy = False
+
+    def __init__(self, device: torch.device) -> None:
+        self.device = device
+
+    def array(self, tensor: torch.Tensor) -> torch.Tensor:
+        return tensor.detach().to(self.device, torch.int64).contiguous()
+
+    @staticmethod
+    def view(tensor: torch.Tensor) -> torch.Tensor:
+        return tensor
+
+    @staticmethod
+    def unique(values: torch.Tensor) -> torch.Tensor:
+        return torch.unique(values)
+
+    @staticmethod
+    def make_keys(priorities: torch.Tensor, slots: torch.Tensor) -> torch.Tensor:
+        keys = priorities.to(torch.float32).view(torch.int32).to(torch.int64)
+        return keys.bitwise_left_shift_(SLOT_BITS).bitwise_or_(slots)
+
+    @staticmethod
+    def tensor(array: torch.Tensor) -> torch.Tensor:
+        return array
+
+    def empty(self) -> torch.Tensor:
+        return torch.empty(0, dtype=torch.int64, device=self.device)
+
+    def arange(self, n: int) -> torch.Tensor:
+        return torch.arange(n, device=self.device)
+
+    def ones_bool(self, n: int) -> torch.Tensor:
+        return torch.ones(n, dtype=torch.bool, device=self.device)
+
+    def uninitialized(self, n: int) -> torch.Tensor:
+        return torch.empty(n, dtype=torch.int64, device=self.device)
+
+    @staticmethod
+    def sort(values: torch.Tensor) -> torch.Tensor:
+        return torch.sort(values).values
+
+    @staticmethod
+    def merge(first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
+        return torch.sort(torch.cat([first, second])).values
+
+    @staticmethod
+    def delete(values: torch.Tensor, positions: torch.Tensor) -> torch.Tensor:
+        keep = torch.ones(values.numel(), dtype=torch.bool, device=values.device)
+        keep[positions] = False
+        return values[keep]
+
+    @staticmethod
+    def search(values: torch.Tensor, queries: torch.Tensor, right: bool = False) -> torch.Tensor:
+        return torch.searchsorted(values, queries, right=right)
+
+    @staticmethod
+    def search_large(values: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
+        return torch.searchsorted(values, queries)
+
+    @staticmethod
+    def count_less(values: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
+        return torch.searchsorted(values, queries)
+
+    @staticmethod
+    def where(condition: torch.Tensor, first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
+        return torch.where(condition, first, second)
+
+    def uniforms(self, n: int, generator: torch.Generator | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """``n`` float64 uniforms and a random permutation of ``n``, from torch's RNG."""
+        rng_device = generator.device if generator is not None else self.device
+        uniform = torch.rand(n, dtype=torch.float64, device=rng_device, generator=generator)
+        order = torch.randperm(n, device=rng_device, generator=generator)
+        return uniform.to(self.device), order.to(self.device)
+
+    def arange_float(self, n: int) -> torch.Tensor:
+        return torch.arange(n, dtype=torch.float64, device=self.device)
+
+    @staticmethod
+    def as_float64(values: torch.Tensor) -> torch.Tensor:
+        return values.to(torch.float64)
+
+    def ones_float64(self, n: int) -> torch.Tensor:
+        return torch.ones(n, dtype=torch.float64, device=self.device)
+
+    @staticmethod
+    def as_dtype(values: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
+        return values.to(dtype)
+
+    @staticmethod
+    def all(mask: torch.Tensor) -> bool:
+        return bool(mask.all())
+
+
+def array_ops(device: torch.device) -> _NumpyOps | _TorchOps:
+    """The array primitives for ``device``: NumPy on CPU, torch elsewhere."""
+    return _NumpyOps(device) if device.type == "cpu" else _TorchOps(device)
