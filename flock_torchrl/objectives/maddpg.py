@@ -1,0 +1,414 @@
+"""Textbook MADDPG (Lowe et al. 2017; eq. (5)-(7) and (11) of the flocking paper) as a TorchRL ``LossModule``."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictParams
+from tensordict.utils import NestedKey, unravel_key
+from torch import nn
+from torchrl.objectives import LossModule
+from torchrl.objectives.utils import ValueEstimators
+
+from flock_torchrl.modules.actors import TanhBoundedActor
+from flock_torchrl.modules.critics import CentralizedCritic
+
+__all__ = ["MADDPGLoss"]
+
+
+class MADDPGLoss(LossModule):
+    r"""MADDPG losses for ``N`` deterministic actors and ``N`` centralized critics.
+
+    For agent ``i`` and a batch of joint transitions ``(x, a, r, x')`` with ``x = (o_1..o_N)``:
+
+    * critic (eq. (5), (6), (11)): ``y = r_i + γ (1 - terminated) Q'_i(x', μ'_1(o'_1), ..., μ'_N(o'_N))``
+      with target actors ``μ'`` and target critic ``Q'_i``; ``δ = Q_i(x, a) - y``; loss
+      ``mean_k w_k δ_k²`` with ``w`` the importance weights of a prioritized sampler (1 when absent).
+      Truncation is not a terminal: a truncated transition bootstraps.
+    * actor (eq. (7)): ``-mean Q_i(x, a_1, .., μ_i(o_i), .., a_N) + c · mean(param_i²)`` where only ``a_i`` is
+      replaced by the policy output, the other agents' actions come from the batch, ``param_i`` is actor
+      ``i``'s pre-``tanh`` output (openai/maddpg's regularizer, ``c = actor_regularization``) and the critic is
+      evaluated with detached parameters (as in TorchRL's ``DDPGLoss``), so the gradient reaches actor ``i``
+      only.
+
+    Target parameters are created by :meth:`~torchrl.objectives.LossModule.convert_to_functional` and are
+    updated by :class:`torchrl.objectives.SoftUpdate` (``SoftUpdate(loss, tau=0.01)``).
+
+    Algorithm 1 steps each agent in turn; use the per-agent methods for it::
+
+        for i in range(n_agents):
+            batch = rb.sample()                             # a fresh prioritized sample per agent
+            loss_value, abs_td = loss.value_loss(batch, agent=i)
+            rb.update_priority(batch["index"], abs_td)      # |δ| of critic i
+            step(critic_optimizer[i], loss_value)
+            step(actor_optimizer[i], loss.actor_loss(batch, agent=i))
+        updater.step()
+
+    :meth:`forward` is the shared-sample variant: every agent's losses from one batch, summed over agents
+    (each agent's parameters receive exactly the gradient of their own loss), with ``|δ|`` of every critic
+    written to ``tensordict[priority]`` as ``[*batch, N]``.
+
+    With one shared sample per round, the target actions ``μ'(o')`` are the same for every agent (the target
+    networks change only at ``SoftUpdate``): compute them once with :meth:`target_next_action` and pass them
+    as ``next_action`` to :meth:`value_loss`; the result is bit-for-bit the same.
+
+    Args:
+        actor_network: the policy from :func:`~flock_torchrl.modules.make_maddpg_actor` (a
+            ``TensorDictModule`` whose ``.module`` is a :class:`~flock_torchrl.modules.TanhBoundedActor`).
+        value_network: the critics from :func:`~flock_torchrl.modules.make_maddpg_critic` (a
+            ``TensorDictModule`` whose ``.module`` is a :class:`~flock_torchrl.modules.CentralizedCritic`).
+
+    Keyword Args:
+        gamma: discount factor (0.95 in the paper and openai/maddpg).
+        actor_regularization: coefficient of ``mean(param²)`` in the actor loss (1e-3 in openai/maddpg;
+            0 disables it).
+        use_prioritized_weights: ``"auto"`` or ``True``: weight the critic loss by
+            ``tensordict[priority_weight]`` when present; ``False``: ignore it.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> from torchrl.objectives import SoftUpdate
+        >>> from flock_torchrl.modules import make_maddpg_actor, make_maddpg_critic
+        >>> from flock_torchrl.objectives import MADDPGLoss
+        >>> n, k, obs_dim = 3, 32, 8
+        >>> actor = make_maddpg_actor(Bounded(-1.0, 1.0, shape=(n, 2)), obs_dim)
+        >>> critic = make_maddpg_critic(n, obs_dim, 2)
+        >>> loss = MADDPGLoss(actor, critic, gamma=0.95)
+        >>> updater = SoftUpdate(loss, tau=0.01)
+        >>> batch = TensorDict({
+        ...     ("agents", "observation"): torch.randn(k, n, obs_dim),
+        ...     ("agents", "action"): torch.rand(k, n, 2) * 2 - 1,
+        ...     ("next", "agents", "observation"): torch.randn(k, n, obs_dim),
+        ...     ("next", "agents", "reward"): torch.randn(k, n, 1),
+        ...     ("next", "terminated"): torch.zeros(k, 1, dtype=torch.bool),
+        ...     ("next", "truncated"): torch.zeros(k, 1, dtype=torch.bool),
+        ...     ("next", "done"): torch.zeros(k, 1, dtype=torch.bool),
+        ... }, [k])
+        >>> loss_value, abs_td_error = loss.value_loss(batch, agent=0)
+        >>> abs_td_error.shape
+        torch.Size([32])
+        >>> out = loss(batch)
+        >>> sorted(key for key in out.keys() if key.startswith("loss_"))
+        ['loss_actor', 'loss_value']
+        >>> batch["td_error"].shape
+        torch.Size([32, 3])
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Configurable tensordict keys (set with :meth:`set_keys`).
+
+        Attributes:
+            observation: per-agent observations ``[*B, N, obs_dim]``; the next ones are read at
+                ``("next", observation)``. Defaults to ``("agents", "observation")``.
+            action: per-agent actions ``[*B, N, action_dim]``. Defaults to ``("agents", "action")``.
+            reward: per-agent rewards, read at ``("next", reward)``, ``[*B, N, 1]``.
+                Defaults to ``("agents", "reward")``.
+            done: read by nothing: ``done`` includes truncation, which must bootstrap. Kept for the TorchRL
+                key interface. Defaults to ``"done"``.
+            terminated: terminal flag, read at ``("next", terminated)``, ``[*B, 1]`` (or per agent
+                ``[*B, N, 1]``). Defaults to ``"terminated"``.
+            priority: where :meth:`forward` writes ``|δ|``, ``[*B, N]``. Defaults to ``"td_error"``.
+            priority_weight: importance weights ``[*B]`` of a prioritized sampler.
+                Defaults to ``"priority_weight"``.
+        """
+
+        observation: NestedKey = ("agents", "observation")
+        action: NestedKey = ("agents", "action")
+        reward: NestedKey = ("agents", "reward")
+        done: NestedKey = "done"
+        terminated: NestedKey = "terminated"
+        priority: NestedKey = "td_error"
+        priority_weight: NestedKey = "priority_weight"
+
+    tensor_keys: _AcceptedKeys
+    default_keys = _AcceptedKeys
+    default_value_estimator = ValueEstimators.TD0
+    out_keys = [
+        "loss_value",
+        "loss_actor",
+        "value_loss_per_agent",
+        "actor_loss_per_agent",
+        "pred_value",
+        "target_value",
+    ]
+
+    actor_network: TensorDictModule
+    value_network: TensorDictModule
+    actor_network_params: TensorDictParams
+    value_network_params: TensorDictParams
+    target_actor_network_params: TensorDictParams
+    target_value_network_params: TensorDictParams
+
+    def __init__(
+        self,
+        actor_network: TensorDictModule,
+        value_network: TensorDictModule,
+        *,
+        gamma: float = 0.95,
+        actor_regularization: float = 1e-3,
+        use_prioritized_weights: bool | str = "auto",
+    ) -> None:
+        actor, critic = _unwrap(actor_network, TanhBoundedActor, "actor_network"), _unwrap(
+            value_network, CentralizedCritic, "value_network"
+        )
+        if actor.n_agents != critic.n_agents or actor.action_dim != critic.action_dim:
+            raise ValueError(
+                f"actor ({actor.n_agents} agents, action_dim {actor.action_dim}) and critic ({critic.n_agents} "
+                f"agents, action_dim {critic.action_dim}) disagree"
+            )
+        if use_prioritized_weights not in (True, False, "auto"):
+            raise ValueError(f"use_prioritized_weights must be True, False or 'auto', got {use_prioritized_weights!r}")
+        if actor_regularization < 0:
+            raise ValueError(f"actor_regularization must be non-negative, got {actor_regularization!r}")
+        super().__init__()
+        self.gamma = _check_gamma(gamma)
+        self.actor_regularization = float(actor_regularization)
+        self.use_prioritized_weights = use_prioritized_weights
+        self.n_agents = actor.n_agents
+        self.convert_to_functional(actor_network, "actor_network", create_target_params=True)
+        self.convert_to_functional(value_network, "value_network", create_target_params=True)
+        # The loss calls its networks directly (no per-call to_module swap, see _params). Their parameters already
+        # are the objects held in *_params; binding the buffers too (action bounds, agent ids) lets .to(),
+        # dtype casts and load_state_dict reach the networks through *_params.
+        self.actor_network_params.to_module(self.actor_network)
+        self.value_network_params.to_module(self.value_network)
+        # plain attributes (not submodules): their parameters are already owned by the *_params above
+        self.__dict__["_actor"] = actor
+        self.__dict__["_critic"] = critic
+        self._in_keys = None
+        self._set_derived_keys()
+
+    # ------------------------------------------------------------------ keys
+    def _forward_value_estimator_keys(self, **kwargs: Any) -> None:
+        self._set_derived_keys()
+
+    def _set_derived_keys(self) -> None:
+        keys = self.tensor_keys
+        self._key_observation = unravel_key(keys.observation)
+        self._key_action = unravel_key(keys.action)
+        self._key_next_observation = unravel_key(("next", keys.observation))
+        self._key_next_reward = unravel_key(("next", keys.reward))
+        self._key_next_terminated = unravel_key(("next", keys.terminated))
+        self._key_priority = unravel_key(keys.priority)
+        self._key_priority_weight = unravel_key(keys.priority_weight)
+        in_keys = [self._key_observation, self._key_action, self._key_next_observation, self._key_next_reward,
+                   self._key_next_terminated]
+        if self.use_prioritized_weights:
+            in_keys.append(self._key_priority_weight)
+        self._in_keys = in_keys
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        return self._in_keys
+
+    @in_keys.setter
+    def in_keys(self, values: list[NestedKey]) -> None:
+        self._in_keys = values
+
+    def make_value_estimator(self, value_type: ValueEstimators | None = None, **hyperparams: Any) -> MADDPGLoss:
+        """Sets the one-step TD(0) target's ``gamma``; the target is computed by the loss itself.
+
+        Args:
+            value_type: only ``ValueEstimators.TD0`` (or ``None``) is supported.
+            **hyperparams: ``gamma`` (``device`` is accepted and ignored).
+        """
+        if value_type not in (None, ValueEstimators.TD0):
+            raise NotImplementedError(f"MADDPGLoss only supports the TD0 target, got value_type={value_type!r}")
+        unknown = set(hyperparams) - {"gamma", "device"}
+        if unknown:
+            raise TypeError(f"unknown value estimator hyperparameters {sorted(unknown)}; only 'gamma' is accepted")
+        if "gamma" in hyperparams:
+            self.gamma = _check_gamma(hyperparams["gamma"])
+        self.value_type = ValueEstimators.TD0
+        return self
+
+    # ------------------------------------------------------- parameter groups
+    def actor_params(self, agent: int) -> list[nn.Parameter]:
+        """Actor ``agent``'s parameters (one optimizer / grad-norm group per agent; shared if parameter sharing)."""
+        return self._actor.mlp.agent_parameters(agent)
+
+    def critic_params(self, agent: int) -> list[nn.Parameter]:
+        """Critic ``agent``'s parameters (one optimizer / grad-norm group per agent; shared if parameter sharing)."""
+        return self._critic.mlp.agent_parameters(agent)
+
+    def _params(self) -> dict[str, list[list[torch.Tensor]]]:
+        """Per-agent target tensors, built once and erased by ``LossModule`` on ``.to()``/dtype casts."""
+        cache = self.__dict__.get("_cache_params")
+        if cache is None:
+            cache = self.__dict__["_cache_params"] = {
+                "target_actor": self._target_lists(self.actor_network_params, self.target_actor_network_params,
+                                                   self.actor_params),
+                "target_critic": self._target_lists(self.value_network_params, self.target_value_network_params,
+                                                    self.critic_params),
+            }
+        return cache
+
+    def _target_lists(
+        self,
+        params: TensorDictParams,
+        target_params: TensorDictParams,
+        agent_params: Callable[[int], list[nn.Parameter]],
+    ) -> list[list[torch.Tensor]]:
+        """For each agent, the target tensors that mirror ``agent_params(agent)``, matched by parameter key."""
+        key_of = {id(value): key for key, value in params.items(True, True)}
+        return [[target_params.get(key_of[id(p)]) for p in agent_params(agent)] for agent in range(self.n_agents)]
+
+    # ---------------------------------------------------------------- losses
+    def target_next_action(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """Target actions ``μ'_j(o'_j)`` of all agents, ``[*B, N, action_dim]``, without gradient."""
+        return self._target_next_action(tensordict.get(self._key_next_observation))
+
+    def _target_next_action(self, next_observation: torch.Tensor) -> torch.Tensor:
+        targets = self._params()["target_actor"]
+        with torch.no_grad():
+            actions = [
+                self._actor.agent_forward(next_observation[..., j, :], j, targets[j])[0] for j in range(self.n_agents)
+            ]
+        return torch.stack(actions, dim=-2)
+
+    def value_loss(
+        self,
+        tensordict: TensorDictBase,
+        agent: int,
+        *,
+        next_action: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Critic ``agent``'s weighted TD loss, eq. (11).
+
+        Args:
+            tensordict: a sampled batch (see the class docstring for keys).
+            agent: agent index.
+            next_action: target actions from :meth:`target_next_action` for this batch; computed if ``None``.
+
+        Returns:
+            ``(loss, abs_td_error)``: the scalar loss and ``|δ|`` of shape ``[*B]`` (detached), the priority
+            of each transition for critic ``agent``.
+        """
+        self._check_agent(agent)
+        loss, abs_td_error, _, _ = self._value_loss(tensordict, agent, next_action)
+        return loss, abs_td_error
+
+    def _value_loss(
+        self, tensordict: TensorDictBase, agent: int, next_action: torch.Tensor | None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        observation = tensordict.get(self._key_observation)
+        next_observation = tensordict.get(self._key_next_observation)
+        reward = tensordict.get(self._key_next_reward)[..., agent, :]
+        terminated = tensordict.get(self._key_next_terminated)
+        if terminated.dtype != torch.bool:
+            terminated = terminated.bool()
+        if terminated.ndim == reward.ndim + 1:  # per-agent flags [*B, N, 1]
+            terminated = terminated[..., agent, :]
+        with torch.no_grad():
+            if next_action is None:
+                next_action = self._target_next_action(next_observation)
+            next_q = self._critic.agent_forward(
+                self._critic.joint_input(next_observation, next_action), agent, self._params()["target_critic"][agent]
+            )
+            # truncation bootstraps: only terminated zeroes the next value
+            target = torch.add(reward, next_q.masked_fill(terminated, 0.0), alpha=self.gamma)
+        q = self._critic.agent_forward(self._critic.joint_input(observation, tensordict.get(self._key_action)), agent)
+        delta = (q - target).squeeze(-1)
+        squared = delta.square()
+        weight = self._priority_weight(tensordict, squared)
+        loss = squared.mean() if weight is None else (weight * squared).mean()
+        return loss, delta.detach().abs(), q.detach(), target
+
+    def actor_loss(self, tensordict: TensorDictBase, agent: int) -> torch.Tensor:
+        """Actor ``agent``'s deterministic policy-gradient loss, eq. (7) (plus the openai/maddpg regularizer)."""
+        self._check_agent(agent)
+        return self._actor_loss(tensordict, agent)
+
+    def _actor_loss(self, tensordict: TensorDictBase, agent: int) -> torch.Tensor:
+        observation = tensordict.get(self._key_observation)
+        action = tensordict.get(self._key_action)
+        policy_action, param = self._actor.agent_forward(observation[..., agent, :], agent)
+        joint_action = torch.cat(
+            [action[..., :agent, :], policy_action.unsqueeze(-2), action[..., agent + 1 :, :]], dim=-2
+        )
+        critic_params = [p.detach() for p in self.critic_params(agent)]
+        q = self._critic.agent_forward(self._critic.joint_input(observation, joint_action), agent, critic_params)
+        loss = -q.mean()
+        if self.actor_regularization:
+            loss = loss + self.actor_regularization * param.square().mean()
+        return loss
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """All agents' losses from one shared batch; writes ``|δ|`` ``[*B, N]`` to ``tensordict[priority]``.
+
+        Returns:
+            A TensorDict with ``loss_value`` and ``loss_actor`` (sums over agents), ``value_loss_per_agent``
+            and ``actor_loss_per_agent`` (``[N]``, detached), and ``pred_value`` / ``target_value`` (batch
+            means, detached).
+        """
+        next_action = self._target_next_action(tensordict.get(self._key_next_observation))
+        value_losses, abs_td_errors, preds, targets, actor_losses = [], [], [], [], []
+        for agent in range(self.n_agents):
+            value_loss, abs_td_error, pred, target = self._value_loss(tensordict, agent, next_action)
+            value_losses.append(value_loss)
+            abs_td_errors.append(abs_td_error)
+            preds.append(pred)
+            targets.append(target)
+            actor_losses.append(self._actor_loss(tensordict, agent))
+        tensordict.set(self._key_priority, torch.stack(abs_td_errors, dim=-1))
+        value_losses, actor_losses = torch.stack(value_losses), torch.stack(actor_losses)
+        return TensorDict(
+            {
+                "loss_value": value_losses.sum(),
+                "loss_actor": actor_losses.sum(),
+                "value_loss_per_agent": value_losses.detach(),
+                "actor_loss_per_agent": actor_losses.detach(),
+                "pred_value": torch.stack(preds).mean(),
+                "target_value": torch.stack(targets).mean(),
+            },
+            batch_size=[],
+        )
+
+    # --------------------------------------------------------------- helpers
+    def _priority_weight(self, tensordict: TensorDictBase, squared: torch.Tensor) -> torch.Tensor | None:
+        if not self.use_prioritized_weights:
+            return None
+        weight = tensordict.get(self._key_priority_weight, None)
+        if weight is None:
+            if self.use_prioritized_weights is True:
+                raise KeyError(f"use_prioritized_weights=True but the batch has no {self._key_priority_weight!r}")
+            return None
+        if weight.numel() != squared.numel():
+            raise ValueError(
+                f"{self._key_priority_weight!r} must hold one weight per transition, shape {tuple(squared.shape)}, "
+                f"got {tuple(weight.shape)}"
+            )
+        return weight.reshape(squared.shape).to(squared.dtype)
+
+    def _check_agent(self, agent: int) -> None:
+        if not isinstance(agent, int) or not 0 <= agent < self.n_agents:
+            raise ValueError(f"agent must be an int in [0, {self.n_agents}), got {agent!r}")
+
+    def load_state_dict(self, state_dict: Mapping[str, Any], *args: Any, **kwargs: Any) -> Any:
+        # assign=True may replace the target tensors that _params() holds
+        out = super().load_state_dict(state_dict, *args, **kwargs)
+        self._erase_cache()
+        return out
+
+
+def _unwrap(network: TensorDictModule, module_class: type[nn.Module], name: str) -> nn.Module:
+    module = getattr(network, "module", None)
+    if not isinstance(network, TensorDictModule) or not isinstance(module, module_class):
+        raise TypeError(
+            f"{name} must be a TensorDictModule wrapping a {module_class.__name__} "
+            f"(see flock_torchrl.modules), got {type(network).__name__} wrapping {type(module).__name__}"
+        )
+    return module
+
+
+def _check_gamma(gamma: float) -> float:
+    if not 0.0 <= float(gamma) <= 1.0:
+        raise ValueError(f"gamma must be in [0, 1], got {gamma!r}")
+    return float(gamma)
