@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from omegaconf import OmegaConf
+
 from flock_torchrl.trainers.checkpoint import load_checkpoint, save_checkpoint
 
 KEPT = ("config", "counters", "loss")
@@ -21,7 +23,11 @@ def export_policy(source: str | Path, destination: str | Path) -> Path:
     payload = load_checkpoint(source)
     slim = {key: payload[key] for key in KEPT}
     slim.update(optimizers=None, noise=None, beta=None, rng=None, replay=None)
-    return save_checkpoint(slim, destination)
+    path = save_checkpoint(slim, destination)
+    # A readable copy of the training config next to the weights.
+    header = f"# training config of {path.name}; trained for {payload['counters']['episodes']} episodes\n"
+    path.with_suffix(".yaml").write_text(header + OmegaConf.to_yaml(OmegaConf.create(payload["config"])))
+    return path
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -113,3 +113,12 @@ def test_eval_prints_json_metrics_for_checkpoint_and_baselines(tmp_path):
     proc = run_cli("flock_torchrl.evaluate", "policy=olfati_saber", "env=free", "eval.episodes=32",
                    "eval.gif=false", f"hydra.run.dir={tmp_path / 'os'}")
     assert json.loads(proc.stdout.strip().splitlines()[-1])["success"] >= 0.9
+
+
+def test_shipped_policy_loads_and_flies(tmp_path):
+    proc = run_cli("flock_torchrl.evaluate", "checkpoint=pretrained:free_per_maddpg", "eval.episodes=50",
+                   "eval.seed=77", "eval.gif=false", f"hydra.run.dir={tmp_path}")
+    metrics = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert metrics["scenario"] == "free" and metrics["success"] >= 0.9
+    proc = run_cli("flock_torchrl.evaluate", "checkpoint=pretrained:nowhere_maddpg", check=False)
+    assert proc.returncode == 2 and "free_per_maddpg" in proc.stderr
