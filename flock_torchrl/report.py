@@ -114,9 +114,6 @@ def episodes_to_threshold(steps: np.ndarray, values: np.ndarray, fraction: float
 
 
 def plot_scenario(scenario: str, runs: list[Run], out_dir: Path, window: int) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(2, 3, figsize=(13, 7), constrained_layout=True)
@@ -182,6 +179,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--table", type=Path, default=None, help="write the Markdown table here")
     parser.add_argument("--window", type=int, default=10, help="moving-average window (logged points)")
     args = parser.parse_args(argv)
+    import matplotlib
+
+    matplotlib.use("Agg")
     runs = [load_scalars(r) for r in find_runs(args.paths)]
     if not runs:
         raise SystemExit(f"error: no runs (directories with .hydra/config.yaml and tensorboard/) under {args.paths}")

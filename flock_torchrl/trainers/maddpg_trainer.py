@@ -236,6 +236,13 @@ class MADDPGTrainer:
             old.unlink()
         return path
 
+    def _write_config(self) -> None:
+        """Runs started from Python (not the CLI) get the ``.hydra/config.yaml`` that Hydra writes for CLI runs."""
+        path = self.run_dir / ".hydra" / "config.yaml"
+        if not path.exists():
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(OmegaConf.to_yaml(self.cfg, resolve=True))
+
     # ------------------------------------------------------------------ main loop
     def train(self, progress: Any = None) -> dict[str, float]:
         """Runs until ``train.episodes``; returns the last evaluation's metrics."""
@@ -243,6 +250,7 @@ class MADDPGTrainer:
         total = cfg.episodes
         if self.counters.episodes == 0:
             self.logger.log_hparams(self.cfg)
+            self._write_config()
         while self.counters.episodes < total:
             finished = self.collect_step()
             while self.updates_due():
