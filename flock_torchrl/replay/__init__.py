@@ -6,5 +6,6 @@ from flock_torchrl.replay.buffer import make_rank_based_buffer
 from flock_torchrl.replay.power_law import PowerLawRanks
 from flock_torchrl.replay.rank_index import RankIndex
 from flock_torchrl.replay.rank_sampler import RankBasedSampler
+from flock_torchrl.replay.storage import GatherTensorStorage
 
-__all__ = ["RankBasedSampler", "PowerLawRanks", "RankIndex", "make_rank_based_buffer"]
+__all__ = ["RankBasedSampler", "GatherTensorStorage", "PowerLawRanks", "RankIndex", "make_rank_based_buffer"]

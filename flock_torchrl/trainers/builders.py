@@ -7,12 +7,13 @@ import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 from torch import nn
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data import TensorDictReplayBuffer
 from torchrl.data.replay_buffers.scheduler import LinearScheduler
 
 from flock_torchrl.envs import FlockingConfig, FlockingEnv
 from flock_torchrl.modules import AnnealedGaussianNoise, make_maddpg_actor, make_maddpg_critic
 from flock_torchrl.objectives import MADDPGLoss, MADDPGOptimizers
+from flock_torchrl.replay import GatherTensorStorage
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU}
 
@@ -86,7 +87,7 @@ def make_noise(cfg: DictConfig, env: FlockingEnv) -> AnnealedGaussianNoise:
 def make_replay(cfg: DictConfig, device: str) -> TensorDictReplayBuffer:
     """The centralized buffer of joint transitions; its sampler is ``hydra.utils.instantiate(replay.sampler)``."""
     sampler = hydra.utils.instantiate(cfg.replay.sampler)
-    storage = LazyTensorStorage(cfg.replay.capacity, device=device)
+    storage = GatherTensorStorage(cfg.replay.capacity, device=device)
     return TensorDictReplayBuffer(
         storage=storage, sampler=sampler, batch_size=cfg.algorithm.batch_size, priority_key="td_error"
     )
