@@ -115,6 +115,7 @@ def episodes_to_threshold(steps: np.ndarray, values: np.ndarray, fraction: float
 
 def plot_scenario(scenario: str, runs: list[Run], out_dir: Path, window: int) -> Path:
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     fig, axes = plt.subplots(2, 3, figsize=(13, 7), constrained_layout=True)
     for ax, (tag, label) in zip(axes.ravel(), CURVES.items()):
@@ -129,6 +130,7 @@ def plot_scenario(scenario: str, runs: list[Run], out_dir: Path, window: int) ->
             ax.fill_between(grid, mean - half, mean + half, alpha=0.25)
         ax.set_title(label)
         ax.set_xlabel("episode")
+        ax.xaxis.set_major_locator(MaxNLocator(5))
         ax.grid(alpha=0.3)
     axes[0, 0].legend()
     fig.suptitle(f"scenario: {scenario} (mean and 95% CI over seeds, moving average {window})")
