@@ -75,6 +75,7 @@ class AlgorithmSchema:
     update_every: int = MISSING
     learning_starts: int = MISSING
     max_grad_norm: Optional[float] = None
+    fused_adam: bool = MISSING
     actor_regularization: float = MISSING
     sample_per_agent: bool = MISSING
     parameter_sharing: bool = MISSING

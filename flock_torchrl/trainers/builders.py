@@ -68,7 +68,7 @@ def make_loss(cfg: DictConfig, env: FlockingEnv) -> MADDPGLoss:
 def make_optimizers(cfg: DictConfig, loss: MADDPGLoss) -> MADDPGOptimizers:
     return MADDPGOptimizers(
         loss, actor_lr=cfg.algorithm.actor_lr, critic_lr=cfg.algorithm.critic_lr,
-        max_grad_norm=cfg.algorithm.max_grad_norm,
+        max_grad_norm=cfg.algorithm.max_grad_norm, fused=cfg.algorithm.fused_adam,
     )
 
 
