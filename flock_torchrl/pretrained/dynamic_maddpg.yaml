@@ -1,0 +1,99 @@
+# training config of dynamic_maddpg.pt; trained for 20000 episodes
+seed: 0
+device: cpu
+resume: null
+checkpoint: null
+policy: maddpg
+num_threads: 1
+experiment_name: maddpg_dynamic
+env:
+  scenario: dynamic
+  num_envs: 100
+  n_robots: 3
+  n_obstacles: null
+  dt: 0.1
+  max_steps: 60
+  arena_half_size: 1.0
+  robot_radius: 0.05
+  robot_mass: 1.0
+  max_accel: 2.0
+  max_speed: 2.0
+  obstacle_radius: 0.05
+  obstacle_max_speed: 0.5
+  rho_c: 0.2
+  rho_n: 0.1
+  rho_o: 0.1
+  rho_p: 0.3
+  rho_g: 0.125
+  target_draw_radius: 0.1
+  target_low: 0.8
+  target_high: 1.0
+  start_center:
+  - -0.8
+  - 0.8
+  start_spacing: 0.15
+  spawn_clearance: 0.15
+  wall_zero_velocity: true
+  smooth_min_speed: 1.0e-06
+  reward:
+    w_goal: 1.0
+    w_separation: 10.0
+    w_cohesion: 1.0
+    w_obstacle: 10.0
+    w_smooth: 0.05
+    r_goal: 1.0
+    r_avoid: 0.001
+    r_comm: 0.01
+    r_obstacle: 0.001
+algorithm:
+  name: maddpg
+  gamma: 0.95
+  tau: 0.01
+  actor_lr: 0.01
+  critic_lr: 0.01
+  batch_size: 1024
+  update_every: 100
+  learning_starts: 61440
+  max_grad_norm: 0.5
+  fused_adam: true
+  actor_regularization: 0.001
+  sample_per_agent: true
+  parameter_sharing: false
+  noise:
+    sigma_init: 1.0
+    sigma_end: 0.05
+    anneal_fraction: 0.8
+model:
+  actor:
+    depth: 2
+    num_cells: 64
+    activation: relu
+  critic:
+    depth: 2
+    num_cells: 64
+    activation: relu
+replay:
+  name: uniform
+  capacity: 1000000
+  prioritized: false
+  beta_final: null
+  sampler:
+    _target_: torchrl.data.replay_buffers.samplers.RandomSampler
+logger:
+  backend: tensorboard
+train:
+  episodes: 20000
+  eval_every: 1000
+  eval_episodes: 100
+  eval_seed: 1000
+  checkpoint_every: 5000
+  keep_checkpoints: 3
+  save_buffer: true
+  figure_every: 10000
+  progress: true
+eval:
+  episodes: 200
+  seed: 123
+  num_envs: 200
+  gif: true
+  output_dir: null
