@@ -38,7 +38,9 @@ class Run:
     scenario: str
     algorithm: str
     seed: int
+    config: dict = field(default_factory=dict)
     scalars: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    final: dict[str, float] = field(default_factory=dict)
 
 
 def find_runs(roots: list[Path]) -> list[Run]:
@@ -49,7 +51,7 @@ def find_runs(roots: list[Path]) -> list[Run]:
             config = yaml.safe_load(config_path.read_text())
             if not (run_dir / "tensorboard").is_dir() or "algorithm" not in config:
                 continue
-            runs.append(Run(run_dir, config["env"]["scenario"], config["algorithm"]["name"], int(config["seed"])))
+            runs.append(Run(run_dir, config["env"]["scenario"], config["algorithm"]["name"], int(config["seed"]), config))
     return runs
 
 
@@ -141,8 +143,44 @@ def plot_scenario(scenario: str, runs: list[Run], out_dir: Path, window: int) ->
     return path
 
 
-def summary_table(runs: list[Run]) -> str:
-    rows = ["| scenario | algorithm | seeds | episodes to 90% | " + " | ".join(FINAL_KEYS) + " |",
+def evaluate_finals(runs: list[Run], episodes: int, seed: int) -> dict[str, dict[str, dict[str, float]]]:
+    """Evaluates every run's ``last.pt`` and both baselines on the same fresh episodes; returns the baselines.
+
+    A run without a readable checkpoint (missing, still being written) keeps its last in-training evaluation.
+    """
+    from omegaconf import OmegaConf
+
+    from flock_torchrl.evaluate import baseline_policy, evaluate, load_policy
+    from flock_torchrl.trainers.builders import make_env
+    from flock_torchrl.trainers.checkpoint import CheckpointError, load_checkpoint
+
+    eval_cfg = OmegaConf.create({"episodes": episodes, "num_envs": episodes, "seed": seed})
+    baselines: dict[str, dict[str, dict[str, float]]] = {}
+    for run in runs:
+        env_cfg = OmegaConf.create(run.config["env"])
+        probe = make_env(env_cfg, num_envs=1, seed=seed, device="cpu")
+        try:
+            policy = load_policy(load_checkpoint(run.path / "checkpoints" / "last.pt"), probe)
+            run.final = evaluate(policy, env_cfg, eval_cfg, "cpu")[0]
+        except CheckpointError as error:
+            logger.warning("%s: %s; using its last in-training evaluation", run.path, error)
+        if run.scenario not in baselines:
+            baselines[run.scenario] = {
+                name: evaluate(baseline_policy(name, probe, seed), env_cfg, eval_cfg, "cpu")[0]
+                for name in ("olfati_saber", "random")
+            }
+    return baselines
+
+
+def _final(run: Run, key: str) -> float:
+    if key in run.final:
+        return run.final[key]
+    series = run.scalars.get(f"eval/{key}")
+    return float(series[1][-1]) if series is not None else math.nan
+
+
+def summary_table(runs: list[Run], baselines: dict | None = None) -> str:
+    rows = ["| scenario | policy | seeds | episodes to 90% | " + " | ".join(FINAL_KEYS) + " |",
             "|---" * (4 + len(FINAL_KEYS)) + "|"]
     ratios = []
     for scenario in sorted({r.scenario for r in runs}):
@@ -152,9 +190,11 @@ def summary_table(runs: list[Run]) -> str:
             episodes = [episodes_to_threshold(*r.scalars["train/episode_return"])
                         for r in group if "train/episode_return" in r.scalars]
             conv[algorithm] = _fmt(episodes, digits=0)
-            finals = [_fmt([r.scalars[f"eval/{k}"][1][-1] for r in group if f"eval/{k}" in r.scalars]) for k in FINAL_KEYS]
+            finals = [_fmt([_final(r, k) for r in group]) for k in FINAL_KEYS]
             rows.append(f"| {scenario} | {algorithm} | {len(group)} | {conv[algorithm][0]} | " + " | ".join(f[0] for f in finals) + " |")
             conv[algorithm] = np.nanmean(episodes) if episodes else math.nan
+        for name, metrics in (baselines or {}).get(scenario, {}).items():
+            rows.append(f"| {scenario} | {name} | - | - | " + " | ".join(f"{metrics[k]:.3f}" for k in FINAL_KEYS) + " |")
         if "per_maddpg" in conv and "maddpg" in conv and conv["maddpg"]:
             ratios.append(f"| {scenario} | {conv['per_maddpg'] / conv['maddpg']:.2f} |")
     table = "\n".join(rows)
@@ -180,6 +220,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=Path("docs/figures"), help="figure directory")
     parser.add_argument("--table", type=Path, default=None, help="write the Markdown table here")
     parser.add_argument("--window", type=int, default=10, help="moving-average window (logged points)")
+    parser.add_argument("--eval-episodes", type=int, default=200,
+                        help="fresh episodes to evaluate each final policy and the baselines on (0: use the "
+                             "runs' last in-training evaluation, no baselines)")
+    parser.add_argument("--eval-seed", type=int, default=123)
     args = parser.parse_args(argv)
     import matplotlib
 
@@ -191,7 +235,8 @@ def main(argv: list[str] | None = None) -> None:
     for scenario in sorted({r.scenario for r in runs}):
         path = plot_scenario(scenario, [r for r in runs if r.scenario == scenario], args.out, args.window)
         print(f"wrote {path}")
-    table = summary_table(runs)
+    baselines = evaluate_finals(runs, args.eval_episodes, args.eval_seed) if args.eval_episodes > 0 else None
+    table = summary_table(runs, baselines)
     if args.table:
         args.table.parent.mkdir(parents=True, exist_ok=True)
         args.table.write_text(table + "\n")
