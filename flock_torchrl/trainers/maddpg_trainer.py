@@ -113,6 +113,7 @@ class MADDPGTrainer:
         now, transitions = time.perf_counter(), self.counters.transitions
         elapsed = now - self._clock[0]
         means["perf/transitions_per_s"] = (transitions - self._clock[1]) / max(elapsed, 1e-9)
+        self._transitions_per_s = means["perf/transitions_per_s"]
         self._clock = (now, transitions)
         means["train/exploration_sigma"] = float(self.noise.sigma)
         means.update(self._drain_round_stats())
@@ -236,6 +237,13 @@ class MADDPGTrainer:
             old.unlink()
         return path
 
+    def _progress_fields(self) -> dict[str, str]:
+        return {
+            "env_steps/s": f"{getattr(self, '_transitions_per_s', 0.0):,.0f}",
+            "eval_success": f"{self._last_eval.get('success', float('nan')):.2f}",
+            "eval_return": f"{self._last_eval.get('episode_return', float('nan')):.1f}",
+        }
+
     def _write_config(self) -> None:
         """Runs started from Python (not the CLI) get the ``.hydra/config.yaml`` that Hydra writes for CLI runs."""
         path = self.run_dir / ".hydra" / "config.yaml"
@@ -260,11 +268,11 @@ class MADDPGTrainer:
             episodes = self.counters.episodes
             if progress is not None:
                 progress.update(min(finished, total - progress.n))
+                progress.set_postfix(self._progress_fields(), refresh=False)
             if _crossed(episodes, finished, cfg.eval_every) or episodes >= total:
                 self.evaluate(with_figure=_crossed(episodes, finished, cfg.figure_every) or episodes >= total)
                 if progress is not None:
-                    progress.set_postfix(success=f"{self._last_eval.get('success', 0.0):.2f}",
-                                         ret=f"{self._last_eval.get('episode_return', 0.0):.1f}", refresh=False)
+                    progress.set_postfix(self._progress_fields(), refresh=False)
             if _crossed(episodes, finished, cfg.checkpoint_every) or episodes >= total:
                 self.save()
         self.logger.flush()
