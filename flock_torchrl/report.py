@@ -184,19 +184,18 @@ def summary_table(runs: list[Run], baselines: dict | None = None) -> str:
             "|---" * (4 + len(FINAL_KEYS)) + "|"]
     ratios = []
     for scenario in sorted({r.scenario for r in runs}):
-        conv = {}
+        mean_episodes: dict[str, float] = {}
         for algorithm in sorted({r.algorithm for r in runs if r.scenario == scenario}):
             group = [r for r in runs if r.scenario == scenario and r.algorithm == algorithm]
             episodes = [episodes_to_threshold(*r.scalars["train/episode_return"])
                         for r in group if "train/episode_return" in r.scalars]
-            conv[algorithm] = _fmt(episodes, digits=0)
-            finals = [_fmt([_final(r, k) for r in group]) for k in FINAL_KEYS]
-            rows.append(f"| {scenario} | {algorithm} | {len(group)} | {conv[algorithm][0]} | " + " | ".join(f[0] for f in finals) + " |")
-            conv[algorithm] = np.nanmean(episodes) if episodes else math.nan
+            episodes_text, mean_episodes[algorithm] = _fmt(episodes, digits=0)
+            finals = [_fmt([_final(r, k) for r in group])[0] for k in FINAL_KEYS]
+            rows.append(f"| {scenario} | {algorithm} | {len(group)} | {episodes_text} | " + " | ".join(finals) + " |")
         for name, metrics in (baselines or {}).get(scenario, {}).items():
             rows.append(f"| {scenario} | {name} | - | - | " + " | ".join(f"{metrics[k]:.3f}" for k in FINAL_KEYS) + " |")
-        if "per_maddpg" in conv and "maddpg" in conv and conv["maddpg"]:
-            ratios.append(f"| {scenario} | {conv['per_maddpg'] / conv['maddpg']:.2f} |")
+        if mean_episodes.get("maddpg") and "per_maddpg" in mean_episodes:
+            ratios.append(f"| {scenario} | {mean_episodes['per_maddpg'] / mean_episodes['maddpg']:.2f} |")
     table = "\n".join(rows)
     if ratios:
         table += "\n\n| scenario | PER-MADDPG / MADDPG episodes to 90% |\n|---|---|\n" + "\n".join(ratios)

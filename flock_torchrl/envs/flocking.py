@@ -270,17 +270,6 @@ class FlockingEnv(EnvBase):
         flags = torch.zeros(self.num_envs, 1, dtype=torch.bool, device=self.device)
         return self._output(self._observe_current(), flags, flags, reward=None)
 
-    # ------------------------------------------------------------------ public state views
-    @property
-    def robot_pos(self) -> torch.Tensor:
-        """True robot positions ``[B, N, 2]`` (a view of the current state)."""
-        return _public(self._pos)
-
-    @property
-    def robot_vel(self) -> torch.Tensor:
-        """True robot velocities ``[B, N, 2]``."""
-        return _public(self._vel)
-
 
 def _public(env_last: torch.Tensor) -> torch.Tensor:
     """``[K, 2, B]`` -> ``[B, K, 2]`` contiguous, so that handed-out state never aliases internal buffers."""

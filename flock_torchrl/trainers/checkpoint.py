@@ -66,7 +66,7 @@ def load_replay_state(buffer: TensorDictReplayBuffer, state: dict[str, Any]) -> 
     """Refills an empty ``buffer`` from :func:`replay_state` (storage, then sampler and writer)."""
     if state["size"]:
         data = TensorDict(state["data"], batch_size=[state["size"]])
-        buffer.extend(data.to(buffer.storage.device if hasattr(buffer.storage, "device") else "cpu"))
+        buffer.extend(data.to(buffer.storage.device))
     load_sampler_state(buffer.sampler, state["sampler"])
     buffer._writer.load_state_dict(state["writer"])
 

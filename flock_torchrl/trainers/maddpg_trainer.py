@@ -19,6 +19,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from flock_torchrl.envs import REWARD_TERM_KEYS
 from flock_torchrl.metrics import episode_metrics
 from flock_torchrl.objectives import ForeachSoftUpdate
 from flock_torchrl.trainers.builders import (
@@ -37,7 +38,6 @@ from flock_torchrl.trainers.logging import RunLogger
 from flock_torchrl.trainers.timing import PhaseTimer
 
 logger = logging.getLogger(__name__)
-REWARD_TERMS = ("reward_goal", "reward_separation", "reward_cohesion", "reward_obstacle", "reward_smooth")
 
 
 @dataclass
@@ -75,6 +75,7 @@ class MADDPGTrainer:
         self._episode_sums = self._zero_episode_sums()
         self._round_stats: list[torch.Tensor] = []
         self._last_eval: dict[str, float] = {}
+        self._transitions_per_s = 0.0
         self._clock = (time.perf_counter(), 0)
         self.timer = PhaseTimer()
 
@@ -98,11 +99,11 @@ class MADDPGTrainer:
         return finished
 
     def _zero_episode_sums(self) -> dict[str, torch.Tensor]:
-        return {key: torch.zeros(self.env.num_envs, device=self.env.device) for key in ("return", *REWARD_TERMS)}
+        return {key: torch.zeros(self.env.num_envs, device=self.env.device) for key in ("return", *REWARD_TERM_KEYS)}
 
     def _accumulate_episode(self, nxt: TensorDictBase) -> None:
         self._episode_sums["return"] += nxt["agents", "reward"].mean((-2, -1))
-        for key in REWARD_TERMS:
+        for key in REWARD_TERM_KEYS:
             self._episode_sums[key] += nxt["agents", "info", key].mean((-2, -1))
 
     def _finish_episodes(self, done: torch.Tensor, finished: int) -> None:
@@ -239,7 +240,7 @@ class MADDPGTrainer:
 
     def _progress_fields(self) -> dict[str, str]:
         return {
-            "env_steps/s": f"{getattr(self, '_transitions_per_s', 0.0):,.0f}",
+            "env_steps/s": f"{self._transitions_per_s:,.0f}",
             "eval_success": f"{self._last_eval.get('success', float('nan')):.2f}",
             "eval_return": f"{self._last_eval.get('episode_return', float('nan')):.1f}",
         }
