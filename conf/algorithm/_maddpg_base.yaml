@@ -3,6 +3,7 @@ gamma: 0.95
 tau: 0.01                # SoftUpdate: theta' <- tau theta + (1 - tau) theta'
 actor_lr: 0.01
 critic_lr: 0.01
+lr_final_fraction: 1.0   # (ours) both rates decay linearly to this fraction over the update rounds; 1.0 = constant
 batch_size: 1024
 update_every: 100        # one update round per 100 environment transitions, whatever env.num_envs is
 learning_starts: 61440   # 1024 * 60 transitions, as in openai/maddpg

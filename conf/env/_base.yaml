@@ -38,3 +38,6 @@ reward:
   r_avoid: 0.001
   r_comm: 0.01
   r_obstacle: 0.001
+  separation_margin: 0.0
+  cohesion_margin: 0.0
+  obstacle_margin: 0.0

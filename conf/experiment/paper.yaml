@@ -8,5 +8,6 @@ train:
   checkpoint_every: 5000  # (ours) each last.pt holds the 1 GB buffer (~3 s to write); 12 saves cost ~0.6 min
   keep_checkpoints: 3
   save_buffer: true
+  save_best: true         # (ours) checkpoints/best.pt: the policy of the highest in-training eval return
   figure_every: 10000
   progress: true

@@ -8,5 +8,6 @@ train:
   checkpoint_every: 1000
   keep_checkpoints: 2
   save_buffer: true
+  save_best: true         # (ours) checkpoints/best.pt: the policy of the highest in-training eval return
   figure_every: 3000
   progress: true

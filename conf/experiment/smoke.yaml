@@ -16,6 +16,7 @@ train:
   checkpoint_every: 40
   keep_checkpoints: 2
   save_buffer: true
+  save_best: true         # (ours) checkpoints/best.pt: the policy of the highest in-training eval return
   figure_every: 40
   progress: true
 eval:

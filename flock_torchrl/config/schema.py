@@ -24,6 +24,9 @@ class RewardSchema:
     r_avoid: float = MISSING
     r_comm: float = MISSING
     r_obstacle: float = MISSING
+    separation_margin: float = MISSING
+    cohesion_margin: float = MISSING
+    obstacle_margin: float = MISSING
 
 
 @dataclass
@@ -71,6 +74,7 @@ class AlgorithmSchema:
     tau: float = MISSING
     actor_lr: float = MISSING
     critic_lr: float = MISSING
+    lr_final_fraction: float = MISSING
     batch_size: int = MISSING
     update_every: int = MISSING
     learning_starts: int = MISSING
@@ -118,6 +122,7 @@ class TrainSchema:
     checkpoint_every: int = MISSING
     keep_checkpoints: int = MISSING
     save_buffer: bool = MISSING
+    save_best: bool = MISSING
     figure_every: int = MISSING
     progress: bool = MISSING
 

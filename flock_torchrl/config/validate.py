@@ -36,6 +36,10 @@ def validate_config(cfg: DictConfig) -> DictConfig:
             raise ValueError(f"config key {key}={value!r} must be >= 1")
     if not 0 < cfg.algorithm.tau <= 1:
         raise ValueError(f"config key algorithm.tau={cfg.algorithm.tau!r} must be in (0, 1]")
+    if not 0 < cfg.algorithm.lr_final_fraction <= 1:
+        raise ValueError(
+            f"config key algorithm.lr_final_fraction={cfg.algorithm.lr_final_fraction!r} must be in (0, 1]"
+        )
     if not 0 <= cfg.algorithm.gamma <= 1:
         raise ValueError(f"config key algorithm.gamma={cfg.algorithm.gamma!r} must be in [0, 1]")
     if cfg.algorithm.learning_starts < cfg.algorithm.batch_size:

@@ -36,6 +36,9 @@ class RewardConfig:
     r_avoid: float = 0.001
     r_comm: float = 0.01
     r_obstacle: float = 0.001
+    separation_margin: float = 0.0
+    cohesion_margin: float = 0.0
+    obstacle_margin: float = 0.0
 
     def validate(self) -> None:
         for f in fields(self):
@@ -44,6 +47,8 @@ class RewardConfig:
                 raise ValueError(f"reward.{f.name} must be finite, got {value!r}")
             if f.name.startswith("w_") and value < 0:
                 raise ValueError(f"reward.{f.name} must be >= 0 (the paper's weights are positive), got {value!r}")
+            if f.name.endswith("_margin") and value < 0:
+                raise ValueError(f"reward.{f.name} must be >= 0 (it widens a safety distance), got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -124,6 +129,12 @@ class FlockingConfig:
                 f"[-{self.arena_half_size}, {self.arena_half_size}]"
             )
         self.reward.validate()
+        low, high = self.rho_n + self.reward.separation_margin, self.rho_c - self.reward.cohesion_margin
+        if low > high:
+            raise ValueError(
+                f"reward margins leave no admissible robot spacing: rho_n + separation_margin = {low:g} > "
+                f"rho_c - cohesion_margin = {high:g}"
+            )
         return self
 
     @classmethod

@@ -1,5 +1,10 @@
 """The five reward terms of eq. (13)-(17), computed on the state after a step.
 
+The safety terms take their thresholds from the config with a *margin*: R^s penalises ``d_ij < ρ_n + m_n``,
+R^c penalises ``d_ij > ρ_c - m_c`` and R^o penalises ``d_ik < ρ_o + m_o``. With all margins 0 these are the
+paper's eq. (14)-(16) exactly; the metrics (CCBRR, CCBRO, connectivity) always use the bare ρ's. A margin
+makes the penalty start before the violation that the metric counts (see ``conf/env/_base.yaml``).
+
 Pairwise inputs have shape ``[N, K, *batch]`` (robot i, other entity k); the terms come out as
 ``[N, *batch]``, *unweighted*; :func:`weighted_reward` applies the weights ω of eq. (12).
 """
@@ -61,9 +66,9 @@ def reward_terms(
     r = config.reward
     return {
         "reward_goal": goal_term(dist_to_target, config.rho_g, r.r_goal),
-        "reward_separation": separation_term(robot_dist, other_mask, config.rho_n, r.r_avoid),
-        "reward_cohesion": cohesion_term(robot_dist, other_mask, config.rho_c, r.r_comm),
-        "reward_obstacle": obstacle_term(obstacle_dist, config.rho_o, r.r_obstacle),
+        "reward_separation": separation_term(robot_dist, other_mask, config.rho_n + r.separation_margin, r.r_avoid),
+        "reward_cohesion": cohesion_term(robot_dist, other_mask, config.rho_c - r.cohesion_margin, r.r_comm),
+        "reward_obstacle": obstacle_term(obstacle_dist, config.rho_o + r.obstacle_margin, r.r_obstacle),
         "reward_smooth": smooth_term(vel_before, vel_after, config.smooth_min_speed),
     }
 

@@ -71,6 +71,19 @@ class MADDPGOptimizers:
         self.critic_params = [loss.critic_params(i) for i in range(self.n_agents)]
         self.actor = _per_agent(self.actor_params, optimizer_class, actor_lr, optimizer_kwargs)
         self.critic = _per_agent(self.critic_params, optimizer_class, critic_lr, optimizer_kwargs)
+        self.base_lr = {"actor": actor_lr, "critic": critic_lr}
+
+    def set_lr_scale(self, scale: float) -> None:
+        """Sets every learning rate to ``scale`` times its initial value (for a schedule driven by the caller).
+
+        The rate is a function of the caller's progress only, so a resumed run needs no scheduler state.
+        """
+        if not 0.0 < scale <= 1.0:
+            raise ValueError(f"lr scale must be in (0, 1], got {scale!r}")
+        for name in ("actor", "critic"):
+            for optimizer in _distinct(getattr(self, name)):
+                for group in optimizer.param_groups:
+                    group["lr"] = self.base_lr[name] * scale
 
     def step_critic(self, agent: int, loss: torch.Tensor) -> torch.Tensor:
         """Backpropagates critic ``agent``'s loss, clips its gradient and steps its optimizer.

@@ -98,6 +98,12 @@ def total_update_rounds(cfg: DictConfig) -> int:
     return max(1, (transitions - cfg.algorithm.learning_starts) // cfg.algorithm.update_every)
 
 
+def lr_scale(cfg: DictConfig, update_rounds: int) -> float:
+    """Linear decay of the learning rates from 1 to ``algorithm.lr_final_fraction`` over the run's update rounds."""
+    progress = min(1.0, update_rounds / total_update_rounds(cfg))
+    return 1.0 - (1.0 - cfg.algorithm.lr_final_fraction) * progress
+
+
 def make_beta_scheduler(cfg: DictConfig, buffer: TensorDictReplayBuffer) -> LinearScheduler | None:
     """Anneals the sampler's ``beta`` linearly to ``replay.beta_final`` over the update rounds of the run."""
     if not cfg.replay.prioritized or cfg.replay.beta_final is None:

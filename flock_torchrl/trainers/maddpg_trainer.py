@@ -24,6 +24,7 @@ from flock_torchrl.metrics import episode_metrics
 from flock_torchrl.objectives import ForeachSoftUpdate
 from flock_torchrl.trainers.builders import (
     TRANSITION_KEYS,
+    lr_scale,
     make_beta_scheduler,
     make_env,
     make_loss,
@@ -50,6 +51,7 @@ class Counters:
     env_steps: int = 0
     updates_due_at: int = 0
     evaluations: int = 0
+    best_eval_return: float = float("-inf")
 
 
 class MADDPGTrainer:
@@ -132,6 +134,7 @@ class MADDPGTrainer:
         per_agent_sample = self.cfg.algorithm.sample_per_agent
         batch = None
         stats = []
+        self.optimizers.set_lr_scale(lr_scale(self.cfg, self.counters.update_rounds))
         for agent in range(self.loss.n_agents):
             if batch is None or per_agent_sample:
                 with self.timer("replay_sample"):
@@ -193,6 +196,9 @@ class MADDPGTrainer:
             plt.close(figure)
         self.counters.evaluations += 1
         self._last_eval = metrics
+        if self.cfg.train.save_best and metrics["episode_return"] > self.counters.best_eval_return:
+            self.counters.best_eval_return = metrics["episode_return"]
+            save_checkpoint(self.state(with_buffer=False), self.run_dir / "checkpoints" / "best.pt")
         return metrics
 
     # ------------------------------------------------------------------ checkpoints

@@ -93,8 +93,11 @@ def test_static_obstacles_do_not_move():
     assert torch.equal(td["next", "state", "obstacle_pos"][:, -1], td["state", "obstacle_pos"][:, 0])
 
 
+PAPER_MARGINS = {"separation_margin": 0.0, "cohesion_margin": 0.0, "obstacle_margin": 0.0}
+
+
 def _two_robot_env(**reward):
-    config = FlockingConfig(scenario="free", n_robots=2, reward=RewardConfig(**reward))
+    config = FlockingConfig(scenario="free", n_robots=2, reward=RewardConfig(**{**PAPER_MARGINS, **reward}))
     env = FlockingEnv(num_envs=1, config=config, seed=0)
     env.reset()
     return env
@@ -128,7 +131,7 @@ def test_separation_and_cohesion_terms():
 
 def test_obstacle_term_sums_over_obstacles():
     env = FlockingEnv(num_envs=1, scenario="static", seed=0, n_robots=1, n_obstacles=2,
-                      reward=RewardConfig(r_obstacle=0.3))
+                      reward=RewardConfig(**PAPER_MARGINS, r_obstacle=0.3))
     env.reset()
     env.set_state(
         robot_pos=torch.tensor([[[0.0, 0.0]]]),
@@ -136,6 +139,43 @@ def test_obstacle_term_sums_over_obstacles():
     )
     out = step_with(env, torch.zeros(1, 1, 2))
     assert out["agents", "info", "reward_obstacle"].item() == pytest.approx(-(0.1 - 0.07) + 0.3, rel=1e-5)
+
+
+def test_margins_move_the_penalty_thresholds_not_the_metrics():
+    # rho_n = 0.1, rho_c = 0.2: with margins 0.03 / 0.04 the penalty-free band is [0.13, 0.16].
+    env = _two_robot_env(r_avoid=0.5, r_comm=0.25, separation_margin=0.03, cohesion_margin=0.04)
+    env.set_state(robot_pos=torch.tensor([[[0.0, 0.0], [0.12, 0.0]]]))  # no collision, inside the margin
+    out = step_with(env, torch.zeros(1, 2, 2))
+    torch.testing.assert_close(out["agents", "info", "reward_separation"][0, :, 0], torch.tensor([-0.01, -0.01]))
+    torch.testing.assert_close(out["agents", "info", "reward_cohesion"][0, :, 0], torch.tensor([0.25, 0.25]))
+    env.set_state(robot_pos=torch.tensor([[[0.0, 0.0], [0.18, 0.0]]]))  # connected, beyond the margin
+    out = step_with(env, torch.zeros(1, 2, 2))
+    torch.testing.assert_close(out["agents", "info", "reward_separation"][0, :, 0], torch.tensor([0.5, 0.5]))
+    torch.testing.assert_close(out["agents", "info", "reward_cohesion"][0, :, 0], torch.tensor([-0.02, -0.02]))
+
+
+def test_obstacle_margin_widens_the_obstacle_penalty():
+    env = FlockingEnv(num_envs=1, scenario="static", seed=0, n_robots=1, n_obstacles=1,
+                      reward=RewardConfig(**{**PAPER_MARGINS, "obstacle_margin": 0.05, "r_obstacle": 0.3}))
+    env.reset()
+    env.set_state(robot_pos=torch.tensor([[[0.0, 0.0]]]), obstacle_pos=torch.tensor([[[0.12, 0.0]]]))
+    out = step_with(env, torch.zeros(1, 1, 2))
+    assert out["agents", "info", "reward_obstacle"].item() == pytest.approx(-(0.15 - 0.12), rel=1e-5)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "match"),
+    [
+        ("separation_margin", -0.01, "separation_margin must be >= 0"),
+        ("obstacle_margin", float("nan"), "obstacle_margin must be finite"),
+        ("cohesion_margin", 0.08, "no admissible robot spacing: rho_n \\+ separation_margin = 0.13 > "
+                                  "rho_c - cohesion_margin = 0.12"),
+    ],
+)
+def test_bad_margins_name_the_value(field, value, match):
+    reward = RewardConfig(**{**PAPER_MARGINS, "separation_margin": 0.03, field: value})
+    with pytest.raises(ValueError, match=match):
+        FlockingConfig(scenario="free", reward=reward).validate()
 
 
 def test_smooth_term_is_minus_turning_angle():
@@ -326,3 +366,4 @@ def test_compiled_kernel_matches_eager():
                                atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(compiled["next", "agents", "reward"], eager["next", "agents", "reward"],
                                atol=1e-3, rtol=1e-3)
+

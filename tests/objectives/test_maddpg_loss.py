@@ -555,3 +555,14 @@ def _train_bandit(rounds: int, k: int) -> None:
     with torch.no_grad():
         policy_action = actor.module(torch.randn(256, n, OBS))
     assert (policy_action - best).abs().mean() < 0.15
+
+
+def test_lr_scale_sets_every_rate_relative_to_its_initial_value() -> None:
+    loss = make_loss(n=2)
+    optimizers = MADDPGOptimizers(loss, actor_lr=0.01, critic_lr=0.002)
+    optimizers.set_lr_scale(0.25)
+    optimizers.set_lr_scale(0.5)  # relative to the initial rates, not compounded
+    assert [g["lr"] for opt in optimizers.actor for g in opt.param_groups] == pytest.approx([0.005, 0.005])
+    assert [g["lr"] for opt in optimizers.critic for g in opt.param_groups] == pytest.approx([0.001, 0.001])
+    with pytest.raises(ValueError, match="lr scale must be in \\(0, 1\\], got 0.0"):
+        optimizers.set_lr_scale(0.0)

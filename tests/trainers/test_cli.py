@@ -32,6 +32,20 @@ def test_smoke_run_of_every_algorithm_and_replay(tmp_path, algorithm, replay):
     assert list((run_dir / "figures").glob("*.png"))
 
 
+def test_best_checkpoint_holds_the_policy_of_the_best_evaluation(tmp_path):
+    run_dir = tmp_path / "run"
+    run_cli("flock_torchrl.train", *SMOKE, "env=free", "logger=csv", "train.eval_every=20", f"hydra.run.dir={run_dir}")
+    rows = (run_dir / "csv" / "scalars" / "eval" / "episode_return.csv").read_text().split()
+    returns = {int(float(step)): float(value) for step, value in (row.split(",")[:2] for row in rows)}
+    best_episode = max(returns, key=returns.get)
+    best = torch.load(run_dir / "checkpoints" / "best.pt", weights_only=True)
+    assert best["replay"] is None
+    assert best["counters"]["episodes"] == best_episode
+    assert best["counters"]["best_eval_return"] == pytest.approx(returns[best_episode])
+    last = torch.load(run_dir / "checkpoints" / "last.pt", weights_only=True)
+    assert last["counters"]["best_eval_return"] == pytest.approx(max(returns.values()))
+
+
 def test_tensorboard_tags_are_written(tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 

@@ -83,6 +83,7 @@ def test_wrong_type_fails_at_compose_time(compose_config, override, key):
     ("algorithm.tau=2.0", "algorithm.tau=2.0"),
     ("env.num_envs=0", "env.num_envs=0"),
     ("env.scenario=maze", "env.scenario='maze'"),
+    ("algorithm.lr_final_fraction=0", "algorithm.lr_final_fraction=0"),
 ])
 def test_bad_values_are_rejected_naming_the_key(compose_config, override, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
@@ -113,3 +114,14 @@ def test_a_typo_inside_a_config_file_fails_at_compose_time(tmp_path):
             compose(config_name="config")
     GlobalHydra.instance().clear()
     assert "num_cell" in str(info.value) + str(info.value.__cause__)
+
+
+def test_lr_schedule_decays_linearly_to_the_final_fraction(compose_config):
+    from flock_torchrl.trainers.builders import lr_scale, total_update_rounds
+
+    cfg = compose_config("algorithm.lr_final_fraction=0.1")
+    total = total_update_rounds(cfg)
+    assert lr_scale(cfg, 0) == 1.0
+    assert lr_scale(cfg, total // 2) == pytest.approx(0.55, abs=1e-3)
+    assert lr_scale(cfg, total) == pytest.approx(0.1) and lr_scale(cfg, 2 * total) == pytest.approx(0.1)
+    assert lr_scale(compose_config(), total) == 1.0  # the paper's constant rates by default

@@ -1,0 +1,106 @@
+"""Issue 5's quality bar for the shipped PER-MADDPG policies, checked on fresh episodes.
+
+For each scenario, ``checkpoint=pretrained:<scenario>_per_maddpg`` and the Olfati-Saber controller fly the
+same episodes (``flock-eval``'s own evaluation loop: ``eval.seed`` 123, never used in training). The bar:
+
+* success ≥ 0.95 (free), ≥ 0.90 (static), ≥ 0.85 (dynamic);
+* CCBRR ≤ 0.5 robot-pair-steps per episode;
+* CCBRO no higher than the Olfati-Saber controller's on the same episodes;
+* connectivity ≥ 0.95.
+
+Prints a Markdown table with a pass/fail cell per criterion and writes ``benchmarks/results/quality_bar.json``.
+A checkpoint other than the shipped one can be checked with ``--checkpoint SCENARIO=PATH``.
+
+Usage::
+
+    python benchmarks/quality_bar.py                          # 300 episodes, seed 123
+    python benchmarks/quality_bar.py --checkpoint free=runs/x/checkpoints/best.pt --out /tmp/q.json
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+
+from flock_torchrl.evaluate import baseline_policy, evaluate, load_policy, resolve_checkpoint
+from flock_torchrl.trainers.builders import make_env
+from flock_torchrl.trainers.checkpoint import load_checkpoint
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "benchmarks" / "results" / "quality_bar.json"
+MIN_SUCCESS = {"free": 0.95, "static": 0.90, "dynamic": 0.85}
+MAX_CCBRR = 0.5
+MIN_CONNECTIVITY = 0.95
+
+
+def criteria(learned: dict, reference: dict, scenario: str) -> dict[str, bool]:
+    """Which parts of the bar ``learned`` meets; ``reference`` is Olfati-Saber on the same episodes."""
+    return {
+        "success": learned["success"] >= MIN_SUCCESS[scenario],
+        "ccbrr": learned["ccbrr"] <= MAX_CCBRR,
+        "ccbro": learned["ccbro"] <= reference["ccbro"],
+        "connectivity": learned["connectivity"] >= MIN_CONNECTIVITY,
+    }
+
+
+def check_scenario(scenario: str, checkpoint: str, episodes: int, seed: int) -> dict:
+    payload = load_checkpoint(resolve_checkpoint(checkpoint))
+    env_cfg = OmegaConf.create(payload["config"]["env"])
+    eval_cfg = OmegaConf.create({"episodes": episodes, "num_envs": episodes, "seed": seed})
+    probe = make_env(env_cfg, num_envs=1, seed=seed, device="cpu")
+    learned, _, _ = evaluate(load_policy(payload, probe), env_cfg, eval_cfg, "cpu")
+    reference, _, _ = evaluate(baseline_policy("olfati_saber", probe, seed), env_cfg, eval_cfg, "cpu")
+    passed = criteria(learned, reference, scenario)
+    return {"checkpoint": checkpoint, "trained_episodes": payload["counters"]["episodes"],
+            "learned": learned, "olfati_saber": reference, "passed": passed, "all_passed": all(passed.values())}
+
+
+def markdown_table(results: dict[str, dict]) -> str:
+    lines = ["| scenario | success | CCBRR | CCBRO (Olfati-Saber) | connectivity | bar met |", "|---|---|---|---|---|---|"]
+    for scenario, r in results.items():
+        m, ref, ok = r["learned"], r["olfati_saber"], r["passed"]
+
+        def mark(key: str) -> str:
+            return "✓" if ok[key] else "✗"
+
+        lines.append(
+            f"| {scenario} | {m['success']:.3f} {mark('success')} (≥ {MIN_SUCCESS[scenario]}) "
+            f"| {m['ccbrr']:.2f} {mark('ccbrr')} | {m['ccbro']:.2f} {mark('ccbro')} ({ref['ccbro']:.2f}) "
+            f"| {m['connectivity']:.3f} {mark('connectivity')} | {'yes' if r['all_passed'] else 'no'} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=300)
+    parser.add_argument("--seed", type=int, default=123)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--checkpoint", action="append", default=[], metavar="SCENARIO=PATH",
+                        help="check PATH instead of the shipped policy of SCENARIO (repeatable)")
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    checkpoints = {s: f"pretrained:{s}_per_maddpg" for s in MIN_SUCCESS}
+    for item in args.checkpoint:
+        scenario, sep, path = item.partition("=")
+        if not sep or scenario not in MIN_SUCCESS:
+            parser.error(f"--checkpoint wants SCENARIO=PATH with SCENARIO in {sorted(MIN_SUCCESS)}, got {item!r}")
+        checkpoints[scenario] = path
+    results = {s: check_scenario(s, c, args.episodes, args.seed) for s, c in checkpoints.items()}
+    table = markdown_table(results)
+    print(table)
+    out = {"benchmark": "quality_bar", "episodes": args.episodes, "seed": args.seed, "threads": args.threads,
+           "torch": torch.__version__, "python": platform.python_version(), "results": results, "markdown": table}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(out, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
