@@ -143,10 +143,14 @@ def plot_scenario(scenario: str, runs: list[Run], out_dir: Path, window: int) ->
     return path
 
 
-def evaluate_finals(runs: list[Run], episodes: int, seed: int) -> dict[str, dict[str, dict[str, float]]]:
-    """Evaluates every run's ``last.pt`` and both baselines on the same fresh episodes; returns the baselines.
+def evaluate_finals(
+    runs: list[Run], episodes: int, seed: int, checkpoint: str = "last"
+) -> dict[str, dict[str, dict[str, float]]]:
+    """Evaluates every run's policy and both baselines on the same fresh episodes; returns the baselines.
 
-    A run without a readable checkpoint (missing, still being written) keeps its last in-training evaluation.
+    ``checkpoint`` picks ``last.pt`` or ``best.pt`` (the highest in-training eval return; a run without one
+    uses ``last.pt``). A run without a readable checkpoint (missing, still being written) keeps its last
+    in-training evaluation.
     """
     from omegaconf import OmegaConf
 
@@ -160,7 +164,9 @@ def evaluate_finals(runs: list[Run], episodes: int, seed: int) -> dict[str, dict
         env_cfg = OmegaConf.create(run.config["env"])
         probe = make_env(env_cfg, num_envs=1, seed=seed, device="cpu")
         try:
-            policy = load_policy(load_checkpoint(run.path / "checkpoints" / "last.pt"), probe)
+            path = run.path / "checkpoints" / f"{checkpoint}.pt"
+            path = path if path.is_file() else run.path / "checkpoints" / "last.pt"
+            policy = load_policy(load_checkpoint(path), probe)
             run.final = evaluate(policy, env_cfg, eval_cfg, "cpu")[0]
         except CheckpointError as error:
             logger.warning("%s: %s; using its last in-training evaluation", run.path, error)
@@ -223,6 +229,8 @@ def main(argv: list[str] | None = None) -> None:
                         help="fresh episodes to evaluate each final policy and the baselines on (0: use the "
                              "runs' last in-training evaluation, no baselines)")
     parser.add_argument("--eval-seed", type=int, default=123)
+    parser.add_argument("--checkpoint", choices=("last", "best"), default="last",
+                        help="which policy of each run to evaluate: the final one or best.pt")
     args = parser.parse_args(argv)
     import matplotlib
 
@@ -234,7 +242,7 @@ def main(argv: list[str] | None = None) -> None:
     for scenario in sorted({r.scenario for r in runs}):
         path = plot_scenario(scenario, [r for r in runs if r.scenario == scenario], args.out, args.window)
         print(f"wrote {path}")
-    baselines = evaluate_finals(runs, args.eval_episodes, args.eval_seed) if args.eval_episodes > 0 else None
+    baselines = evaluate_finals(runs, args.eval_episodes, args.eval_seed, args.checkpoint) if args.eval_episodes > 0 else None
     table = summary_table(runs, baselines)
     if args.table:
         args.table.parent.mkdir(parents=True, exist_ok=True)

@@ -9,7 +9,8 @@ update_every: 100        # one update round per 100 environment transitions, wha
 learning_starts: 61440   # 1024 * 60 transitions, as in openai/maddpg
 max_grad_norm: 0.5
 fused_adam: true         # (ours) Adam's fused kernel: the same update up to rounding, ~1 ms less per round on CPU
-actor_regularization: 0.001   # openai/maddpg: 1e-3 * mean(pre-tanh action^2)
+actor_regularization: 0.01    # (ours) x10 openai/maddpg's 1e-3 * mean(pre-tanh^2): keeps tanh out of saturation,
+                              # where the bang-bang start broke the chain (docs/reward_design.md)
 sample_per_agent: true
 parameter_sharing: false      # the paper's future work; off by default
 noise:

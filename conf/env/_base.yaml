@@ -25,11 +25,14 @@ spawn_clearance: 0.15       # (ours) obstacles are redrawn if closer than this t
 wall_zero_velocity: true    # (ours) robots hitting a wall lose their outward velocity
 smooth_min_speed: 1.0e-6    # R^p is 0 below this speed (the angle is undefined)
 reward:
-  # Weights and constants of eq. (12)-(17): the paper gives none of them (ours).
+  # Weights and constants of eq. (12)-(17): the paper gives none of them (ours). Tuned in docs/reward_design.md:
+  # with the paper's linear penalties starting exactly at rho_n / rho_c (margins 0, w_separation 10) the policies
+  # reach the target but crowd in it (CCBRR 13-20 pair-steps per episode) and lose the chain at the start
+  # (connectivity 0.87-0.93). The margins below make each penalty start before the violation that is counted.
   w_goal: 1.0          # R^g in [-2.8, r_goal] per step: the main signal
-  w_separation: 10.0   # (rho_n - d) is at most 0.1: x10 makes a collision cost as much as ~1 unit of distance
-  w_cohesion: 1.0      # (d - rho_c) grows with the gap, already on the goal term's scale
-  w_obstacle: 10.0     # as for separation: (rho_o - d) is at most 0.1
+  w_separation: 20.0   # slope 20 per metre inside rho_n + margin: a 0.01 m intrusion costs 0.2 per step
+  w_cohesion: 2.0      # (d - rho_c + margin) grows with the gap; 5 and more slowed learning to reach the target
+  w_obstacle: 20.0     # as for separation
   w_smooth: 0.05       # R^p is up to pi per step; small so that braking at the target is not punished
   r_goal: 1.0          # bonus per step inside rho_g; a jump from -0.125 to +1 marks arrival clearly
   # The paper's r_avoid / r_comm / r_obstacle are positive constants paid per safe pair on every step.
@@ -38,6 +41,9 @@ reward:
   r_avoid: 0.001
   r_comm: 0.01
   r_obstacle: 0.001
-  separation_margin: 0.0
-  cohesion_margin: 0.0
-  obstacle_margin: 0.0
+  # Margins (metres) added to the safety distances inside the reward only; the metrics use the bare rho's.
+  # 0 everywhere is the paper's eq. (14)-(16) exactly.
+  separation_margin: 0.025   # the largest that still lets 3 robots fit within rho_g of a corner target: the
+                             # quarter disk of radius 0.125 holds 3 points at most 0.125 apart; 0.05 cost success
+  cohesion_margin: 0.02      # robots aim for <= 0.18 apart, so drift does not break the 0.2 chain
+  obstacle_margin: 0.05      # the penalty starts at 0.15, half the perception range

@@ -28,17 +28,17 @@ class RewardConfig:
     """
 
     w_goal: float = 1.0
-    w_separation: float = 10.0
-    w_cohesion: float = 1.0
-    w_obstacle: float = 10.0
+    w_separation: float = 20.0
+    w_cohesion: float = 2.0
+    w_obstacle: float = 20.0
     w_smooth: float = 0.05
     r_goal: float = 1.0
     r_avoid: float = 0.001
     r_comm: float = 0.01
     r_obstacle: float = 0.001
-    separation_margin: float = 0.0
-    cohesion_margin: float = 0.0
-    obstacle_margin: float = 0.0
+    separation_margin: float = 0.025
+    cohesion_margin: float = 0.02
+    obstacle_margin: float = 0.05
 
     def validate(self) -> None:
         for f in fields(self):

@@ -3,18 +3,25 @@
 Usage::
 
     python -m flock_torchrl.trainers.export RUN/checkpoints/last.pt flock_torchrl/pretrained/static_per_maddpg.pt
+    # several candidates (checkpoints, or run directories: their best.pt, else last.pt): the one with the
+    # highest mean return on validation episodes is shipped
+    python -m flock_torchrl.trainers.export runs/sweep/per_maddpg_static_seed* \\
+        flock_torchrl/pretrained/static_per_maddpg.pt --episodes 300 --seed 2024
 
-The result loads with ``flock-eval checkpoint=pretrained:static_per_maddpg``.
+The result loads with ``flock-eval checkpoint=pretrained:static_per_maddpg``. Pick a validation ``--seed`` that
+differs from the evaluation seed (``eval.seed``, 123) so that the shipped policy is not chosen on its test set.
 """
 from __future__ import annotations
 
 import argparse
+import logging
 from pathlib import Path
 
 from omegaconf import OmegaConf
 
 from flock_torchrl.trainers.checkpoint import load_checkpoint, save_checkpoint
 
+logger = logging.getLogger(__name__)
 KEPT = ("config", "counters", "loss")
 
 
@@ -30,13 +37,51 @@ def export_policy(source: str | Path, destination: str | Path) -> Path:
     return path
 
 
+def candidate_checkpoint(source: str | Path) -> Path:
+    """A checkpoint path as given, or a run directory's ``checkpoints/best.pt`` (else ``last.pt``)."""
+    source = Path(source)
+    if source.is_dir():
+        best = source / "checkpoints" / "best.pt"
+        return best if best.is_file() else source / "checkpoints" / "last.pt"
+    return source
+
+
+def validation_return(checkpoint: Path, episodes: int, seed: int) -> float:
+    """Mean episode return of ``checkpoint``'s deterministic policy on ``episodes`` episodes of env seed ``seed``."""
+    from flock_torchrl.evaluate import evaluate, load_policy
+    from flock_torchrl.trainers.builders import make_env
+
+    payload = load_checkpoint(checkpoint)
+    env_cfg = OmegaConf.create(payload["config"]["env"])
+    policy = load_policy(payload, make_env(env_cfg, num_envs=1, seed=seed, device="cpu"))
+    eval_cfg = OmegaConf.create({"episodes": episodes, "num_envs": episodes, "seed": seed})
+    return evaluate(policy, env_cfg, eval_cfg, "cpu")[0]["episode_return"]
+
+
+def select_policy(sources: list[str | Path], episodes: int, seed: int) -> tuple[Path, dict[Path, float]]:
+    """The candidate with the highest :func:`validation_return`, and every candidate's return."""
+    returns = {candidate_checkpoint(s): 0.0 for s in sources}
+    for path in returns:
+        returns[path] = validation_return(path, episodes, seed)
+        logger.info("%s: validation return %.2f", path, returns[path])
+    return max(returns, key=returns.get), returns
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("source", type=Path)
+    parser.add_argument("sources", type=Path, nargs="+", help="checkpoints or run directories")
     parser.add_argument("destination", type=Path)
+    parser.add_argument("--episodes", type=int, default=300, help="validation episodes (several sources only)")
+    parser.add_argument("--seed", type=int, default=2024, help="validation env seed (several sources only)")
     args = parser.parse_args(argv)
-    path = export_policy(args.source, args.destination)
-    print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB)")
+    if len(args.sources) == 1:
+        chosen = candidate_checkpoint(args.sources[0])
+    else:
+        chosen, returns = select_policy(args.sources, args.episodes, args.seed)
+        for path, value in returns.items():
+            print(f"{'*' if path == chosen else ' '} {value:9.2f}  {path}")
+    path = export_policy(chosen, args.destination)
+    print(f"wrote {path} from {chosen} ({path.stat().st_size / 1024:.0f} KiB)")
 
 
 if __name__ == "__main__":

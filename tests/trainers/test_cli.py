@@ -136,3 +136,22 @@ def test_shipped_policy_loads_and_flies(tmp_path):
     assert metrics["scenario"] == "free" and metrics["success"] >= 0.9
     proc = run_cli("flock_torchrl.evaluate", "checkpoint=pretrained:nowhere_maddpg", check=False)
     assert proc.returncode == 2 and "free_per_maddpg" in proc.stderr
+
+
+def test_export_ships_the_candidate_with_the_best_validation_return(tmp_path):
+    run_dir = tmp_path / "run"
+    run_cli("flock_torchrl.train", *SMOKE, "env=free", "logger=none", "train.eval_every=20", f"hydra.run.dir={run_dir}")
+    candidates = [run_dir / "checkpoints" / name for name in ("episode_0000040.pt", "last.pt")]
+    shipped = tmp_path / "free_per_maddpg.pt"
+    proc = run_cli("flock_torchrl.trainers.export", *map(str, candidates), str(shipped), "--episodes", "8")
+    rows = [line.split() for line in proc.stdout.splitlines() if line.startswith(("*", " "))]
+    scores = {row[-1]: (float(row[-2]), row[0] == "*") for row in rows}
+    assert len(scores) == 2 and sum(chosen for _, chosen in scores.values()) == 1
+    best = max(scores, key=lambda path: scores[path][0])
+    assert scores[best][1] and f"from {best}" in proc.stdout
+    payload = torch.load(shipped, weights_only=True)
+    assert payload["replay"] is None and payload["optimizers"] is None
+    assert shipped.with_suffix(".yaml").read_text().startswith("# training config of free_per_maddpg.pt")
+    out = run_cli("flock_torchrl.evaluate", f"checkpoint={shipped}", "eval.episodes=8", "eval.num_envs=8",
+                  "eval.gif=false", f"eval.output_dir={tmp_path / 'eval'}")
+    assert json.loads(out.stdout.strip().splitlines()[-1])["episodes"] == 8

@@ -44,3 +44,14 @@ def test_report_on_runs_including_one_still_running(tmp_path):
     assert "| free | per_maddpg | 2 |" in table
     assert "| free | olfati_saber |" in table and "| free | random |" in table
     assert "wrote" in proc.stdout
+
+
+def test_report_evaluates_best_checkpoints_when_asked(tmp_path):
+    run = tmp_path / "sweep" / "per_maddpg_free_seed0"
+    run_cli("flock_torchrl.train", "experiment=smoke", "env=free", "train.progress=false", f"hydra.run.dir={run}")
+    (run / "checkpoints" / "last.pt").unlink()  # only best.pt is left to evaluate
+    common = [str(tmp_path / "sweep"), "--out", str(tmp_path / "figures"), "--eval-episodes", "8", "--window", "2"]
+    best = run_cli("flock_torchrl.report", *common, "--checkpoint", "best")
+    last = run_cli("flock_torchrl.report", *common, "--checkpoint", "last")
+    assert "using its last in-training evaluation" not in best.stderr
+    assert "using its last in-training evaluation" in last.stderr
