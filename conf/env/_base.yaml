@@ -43,7 +43,8 @@ reward:
   r_obstacle: 0.001
   # Margins (metres) added to the safety distances inside the reward only; the metrics use the bare rho's.
   # 0 everywhere is the paper's eq. (14)-(16) exactly.
-  separation_margin: 0.025   # the largest that still lets 3 robots fit within rho_g of a corner target: the
-                             # quarter disk of radius 0.125 holds 3 points at most 0.125 apart; 0.05 cost success
+  separation_margin: 0.025   # the largest that lets 3 robots fit within rho_g of a corner target without
+                             # penalty: in a quarter disk of radius 0.125 the closest of 3 points are <= 0.125 apart
   cohesion_margin: 0.02      # robots aim for <= 0.18 apart, so drift does not break the 0.2 chain
-  obstacle_margin: 0.05      # the penalty starts at 0.15, half the perception range
+  obstacle_margin: 0.025     # as for separation; 0.05 squeezed the free space near targets with an obstacle
+                             # close by, and robots then sat inside each other's rho_n (docs/reward_design.md)

@@ -38,7 +38,7 @@ class RewardConfig:
     r_obstacle: float = 0.001
     separation_margin: float = 0.025
     cohesion_margin: float = 0.02
-    obstacle_margin: float = 0.05
+    obstacle_margin: float = 0.025
 
     def validate(self) -> None:
         for f in fields(self):
@@ -142,9 +142,11 @@ class FlockingConfig:
         """Builds a config from a plain mapping (e.g. a Hydra ``DictConfig`` turned into a dict)."""
         values = dict(values)
         reward = values.pop("reward", None) or {}
+        _reject_unknown(cls, values, "")
         if isinstance(reward, RewardConfig):
             reward_cfg = reward
         else:
+            _reject_unknown(RewardConfig, reward, "reward.")
             reward_cfg = RewardConfig(**dict(reward))
         if "start_center" in values:
             values["start_center"] = tuple(values["start_center"])
@@ -152,3 +154,10 @@ class FlockingConfig:
 
     def replace(self, **changes: Any) -> "FlockingConfig":
         return replace(self, **changes).validate()
+
+
+def _reject_unknown(config_class: type, values: Any, prefix: str) -> None:
+    known = {f.name for f in fields(config_class)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ValueError(f"unknown env config key(s) {[prefix + k for k in unknown]}; known: {sorted(known)}")

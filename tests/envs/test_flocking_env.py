@@ -367,3 +367,10 @@ def test_compiled_kernel_matches_eager():
     torch.testing.assert_close(compiled["next", "agents", "reward"], eager["next", "agents", "reward"],
                                atol=1e-3, rtol=1e-3)
 
+
+
+def test_from_dict_names_an_unknown_key():
+    with pytest.raises(ValueError, match=r"unknown env config key\(s\) \['reward.w_gaol'\]"):
+        FlockingConfig.from_dict({"scenario": "free", "reward": {"w_gaol": 1.0}})
+    with pytest.raises(ValueError, match=r"unknown env config key\(s\) \['n_robot'\]"):
+        FlockingConfig.from_dict({"scenario": "free", "n_robot": 3})

@@ -1,0 +1,93 @@
+"""When in an episode the safety violations happen: collisions and broken chains per step, for several policies.
+
+For each ``LABEL=CHECKPOINT`` (a path or ``pretrained:<name>``) and the Olfati-Saber controller, flies the same
+fresh episodes (``flock-eval``'s evaluation loop) and counts, at every step ``t``, the robot pairs closer than
+ρ_n (summed over episodes, divided by the number of episodes: CCBRR is the sum of this curve) and the fraction
+of episodes whose communication graph is disconnected. Writes a two-panel figure and the curves as JSON.
+
+Usage::
+
+    python benchmarks/violation_timeline.py paper=runs/paper_reward/static_per_maddpg_s0/checkpoints/last.pt \\
+        margins=pretrained:static_per_maddpg --out docs/figures/violations_static.png
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from flock_torchrl.evaluate import baseline_policy, load_policy, resolve_checkpoint
+from flock_torchrl.metrics import is_connected, pairwise_distances
+from flock_torchrl.metrics.graph import upper_pairs
+from flock_torchrl.trainers.builders import make_env
+from flock_torchrl.trainers.checkpoint import load_checkpoint
+
+
+def timeline(policy, env) -> dict[str, list[float]]:
+    """Per-step mean collisions per episode and fraction of disconnected episodes."""
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        rollout = env.rollout(env.config.max_steps, policy, break_when_any_done=False)
+    pos = rollout["next", "state", "robot_pos"]  # [B, T, N, 2]
+    dist = pairwise_distances(pos, pos)
+    collisions = (dist[..., upper_pairs(pos.shape[-2])] < env.config.rho_n).sum(-1).float().mean(0)
+    disconnected = (~is_connected(dist <= env.config.rho_c)).float().mean(0)
+    return {"collisions": collisions.tolist(), "disconnected": disconnected.tolist()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("policies", nargs="+", metavar="LABEL=CHECKPOINT")
+    parser.add_argument("--episodes", type=int, default=300)
+    parser.add_argument("--seed", type=int, default=123)
+    parser.add_argument("--out", type=Path, required=True, help="figure path (.png); the JSON goes beside it")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    curves: dict[str, dict[str, list[float]]] = {}
+    env = None
+    for item in args.policies:
+        label, sep, checkpoint = item.partition("=")
+        if not sep:
+            parser.error(f"expected LABEL=CHECKPOINT, got {item!r}")
+        payload = load_checkpoint(resolve_checkpoint(checkpoint))
+        env = make_env(OmegaConf.create(payload["config"]["env"]), num_envs=args.episodes, seed=args.seed,
+                       device="cpu")
+        curves[label] = timeline(load_policy(payload, env), env)
+    env.set_seed(args.seed)
+    curves["Olfati-Saber"] = timeline(baseline_policy("olfati_saber", env, args.seed), env)
+    plot(curves, args.out, env.config.scenario)
+    args.out.with_suffix(".json").write_text(json.dumps(
+        {"episodes": args.episodes, "seed": args.seed, "policies": args.policies, "curves": curves}, indent=1))
+    for label, c in curves.items():
+        print(f"{label:>14}: CCBRR {sum(c['collisions']):6.2f}  connectivity {1 - sum(c['disconnected']) / len(c['disconnected']):.3f}")
+    return 0
+
+
+def plot(curves: dict[str, dict[str, list[float]]], out: Path, scenario: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
+    for label, c in curves.items():
+        steps = range(1, len(c["collisions"]) + 1)
+        top.plot(steps, c["collisions"], label=f"{label} (CCBRR {sum(c['collisions']):.1f})")
+        bottom.plot(steps, c["disconnected"], label=label)
+    top.set_ylabel("pairs closer than ρ_n\nper episode")
+    top.set_title(f"When the violations happen ({scenario})")
+    top.legend(fontsize=8)
+    bottom.set_ylabel("fraction of episodes\ndisconnected")
+    bottom.set_xlabel("step")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
