@@ -29,6 +29,7 @@ CURVES = {
     "eval/mdbrr": "MDBRR",
     "eval/success": "success",
 }
+SUCCESS_LEVEL = 0.9  # the "solved" level of the eval success curve in the convergence table
 FINAL_KEYS = ("success", "ccbrr", "ccbro", "mdbrt", "mdbrr", "connectivity", "episode_return")
 
 
@@ -115,6 +116,14 @@ def episodes_to_threshold(steps: np.ndarray, values: np.ndarray, fraction: float
     return float(steps[reached[0]]) if reached.size else math.nan
 
 
+def episodes_to_level(steps: np.ndarray, values: np.ndarray, level: float, window: int = 3) -> float:
+    """First episode at which the smoothed curve reaches ``level`` (e.g. eval success 0.9); NaN if never."""
+    if values.size == 0:
+        return math.nan
+    reached = np.nonzero(smooth(values, window) >= level)[0]
+    return float(steps[reached[0]]) if reached.size else math.nan
+
+
 def plot_scenario(scenario: str, runs: list[Run], out_dir: Path, window: int) -> Path:
     import matplotlib.pyplot as plt
     from matplotlib.ticker import MaxNLocator
@@ -186,26 +195,36 @@ def _final(run: Run, key: str) -> float:
 
 
 def summary_table(runs: list[Run], baselines: dict | None = None) -> str:
-    rows = ["| scenario | policy | seeds | episodes to 90% | " + " | ".join(FINAL_KEYS) + " |",
-            "|---" * (4 + len(FINAL_KEYS)) + "|"]
+    rows = [f"| scenario | policy | seeds | episodes to 90% | episodes to success {SUCCESS_LEVEL} | "
+            + " | ".join(FINAL_KEYS) + " |", "|---" * (5 + len(FINAL_KEYS)) + "|"]
     ratios = []
     for scenario in sorted({r.scenario for r in runs}):
-        mean_episodes: dict[str, float] = {}
+        means: dict[str, tuple[float, float]] = {}
         for algorithm in sorted({r.algorithm for r in runs if r.scenario == scenario}):
             group = [r for r in runs if r.scenario == scenario and r.algorithm == algorithm]
-            episodes = [episodes_to_threshold(*r.scalars["train/episode_return"])
-                        for r in group if "train/episode_return" in r.scalars]
-            episodes_text, mean_episodes[algorithm] = _fmt(episodes, digits=0)
+            to_90_text, to_90 = _fmt([episodes_to_threshold(*r.scalars["train/episode_return"])
+                                      for r in group if "train/episode_return" in r.scalars], digits=0)
+            to_level_text, to_level = _fmt([_episodes_to_success(r) for r in group], digits=0)
+            means[algorithm] = (to_90, to_level)
             finals = [_fmt([_final(r, k) for r in group])[0] for k in FINAL_KEYS]
-            rows.append(f"| {scenario} | {algorithm} | {len(group)} | {episodes_text} | " + " | ".join(finals) + " |")
+            rows.append(f"| {scenario} | {algorithm} | {len(group)} | {to_90_text} | {to_level_text} | "
+                        + " | ".join(finals) + " |")
         for name, metrics in (baselines or {}).get(scenario, {}).items():
-            rows.append(f"| {scenario} | {name} | - | - | " + " | ".join(f"{metrics[k]:.3f}" for k in FINAL_KEYS) + " |")
-        if mean_episodes.get("maddpg") and "per_maddpg" in mean_episodes:
-            ratios.append(f"| {scenario} | {mean_episodes['per_maddpg'] / mean_episodes['maddpg']:.2f} |")
+            rows.append(f"| {scenario} | {name} | - | - | - | "
+                        + " | ".join(f"{metrics[k]:.3f}" for k in FINAL_KEYS) + " |")
+        if "maddpg" in means and "per_maddpg" in means:
+            per, base = means["per_maddpg"], means["maddpg"]
+            ratios.append(f"| {scenario} | {per[0] / base[0]:.2f} | {per[1] / base[1]:.2f} |")
     table = "\n".join(rows)
     if ratios:
-        table += "\n\n| scenario | PER-MADDPG / MADDPG episodes to 90% |\n|---|---|\n" + "\n".join(ratios)
+        table += (f"\n\n| scenario | PER-MADDPG / MADDPG episodes to 90% | ... to success {SUCCESS_LEVEL} |"
+                  "\n|---|---|---|\n" + "\n".join(ratios))
     return table
+
+
+def _episodes_to_success(run: Run) -> float:
+    series = run.scalars.get("eval/success")
+    return episodes_to_level(*series, SUCCESS_LEVEL) if series is not None else math.nan
 
 
 def _fmt(values: list[float], digits: int = 3) -> tuple[str, float]:

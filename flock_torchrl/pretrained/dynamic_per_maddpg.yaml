@@ -1,5 +1,5 @@
-# training config of dynamic_per_maddpg.pt; trained for 20000 episodes
-seed: 0
+# training config of dynamic_per_maddpg.pt; trained for 18000 episodes
+seed: 1
 device: cpu
 resume: null
 checkpoint: null
@@ -37,25 +37,30 @@ env:
   smooth_min_speed: 1.0e-06
   reward:
     w_goal: 1.0
-    w_separation: 10.0
-    w_cohesion: 1.0
-    w_obstacle: 10.0
+    w_separation: 20.0
+    w_cohesion: 2.0
+    w_obstacle: 20.0
     w_smooth: 0.05
     r_goal: 1.0
     r_avoid: 0.001
     r_comm: 0.01
     r_obstacle: 0.001
+    separation_margin: 0.025
+    cohesion_margin: 0.02
+    obstacle_margin: 0.025
 algorithm:
   name: per_maddpg
   gamma: 0.95
   tau: 0.01
   actor_lr: 0.01
   critic_lr: 0.01
+  lr_final_fraction: 1.0
   batch_size: 1024
   update_every: 100
   learning_starts: 61440
   max_grad_norm: 0.5
-  actor_regularization: 0.001
+  fused_adam: true
+  actor_regularization: 0.01
   sample_per_agent: true
   parameter_sharing: false
   noise:
@@ -95,9 +100,10 @@ train:
   eval_seed: 1000
   checkpoint_every: 5000
   keep_checkpoints: 3
-  save_buffer: true
+  save_buffer: false
+  save_best: true
   figure_every: 10000
-  progress: true
+  progress: false
 eval:
   episodes: 200
   seed: 123

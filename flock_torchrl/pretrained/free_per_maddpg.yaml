@@ -1,4 +1,4 @@
-# training config of free_per_maddpg.pt; trained for 20000 episodes
+# training config of free_per_maddpg.pt; trained for 17000 episodes
 seed: 0
 device: cpu
 resume: null
@@ -37,25 +37,30 @@ env:
   smooth_min_speed: 1.0e-06
   reward:
     w_goal: 1.0
-    w_separation: 10.0
-    w_cohesion: 1.0
-    w_obstacle: 10.0
+    w_separation: 20.0
+    w_cohesion: 2.0
+    w_obstacle: 20.0
     w_smooth: 0.05
     r_goal: 1.0
     r_avoid: 0.001
     r_comm: 0.01
     r_obstacle: 0.001
+    separation_margin: 0.025
+    cohesion_margin: 0.02
+    obstacle_margin: 0.025
 algorithm:
   name: per_maddpg
   gamma: 0.95
   tau: 0.01
   actor_lr: 0.01
   critic_lr: 0.01
+  lr_final_fraction: 1.0
   batch_size: 1024
   update_every: 100
   learning_starts: 61440
   max_grad_norm: 0.5
-  actor_regularization: 0.001
+  fused_adam: true
+  actor_regularization: 0.01
   sample_per_agent: true
   parameter_sharing: false
   noise:
@@ -83,17 +88,22 @@ replay:
     beta: 0.5
     eps: 1.0e-06
     reduction: max
+    normalize_by: batch
+    rerank_every: 100
+    exact: false
 logger:
   backend: tensorboard
 train:
   episodes: 20000
   eval_every: 1000
   eval_episodes: 100
+  eval_seed: 1000
   checkpoint_every: 5000
   keep_checkpoints: 3
-  save_buffer: true
+  save_buffer: false
+  save_best: true
   figure_every: 10000
-  progress: true
+  progress: false
 eval:
   episodes: 200
   seed: 123

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import yaml
 
-from flock_torchrl.report import episodes_to_threshold, mean_ci, smooth
+from flock_torchrl.report import episodes_to_level, episodes_to_threshold, mean_ci, smooth
 from tests.trainers.conftest import run_cli
 
 
@@ -15,6 +15,14 @@ def test_episodes_to_threshold_reads_90_percent_of_the_improvement():
     # start -100, final 0 -> threshold -10: first reached at step 500 (-5)
     assert episodes_to_threshold(steps, values, window=1) == 500
     assert np.isnan(episodes_to_threshold(steps[:1], values[:1]))
+
+
+def test_episodes_to_level_reads_the_first_smoothed_crossing():
+    steps = np.arange(1000, 7000, 1000)
+    success = np.array([0.0, 0.5, 0.95, 0.7, 0.92, 1.0])
+    assert episodes_to_level(steps, success, 0.9, window=1) == 3000
+    assert episodes_to_level(steps, success, 0.9, window=2) == 6000  # trailing means .725 .825 .81, then .96
+    assert np.isnan(episodes_to_level(steps, success, 1.1, window=1))
 
 
 def test_mean_ci_and_smoothing():
@@ -41,7 +49,7 @@ def test_report_on_runs_including_one_still_running(tmp_path):
                    str(tmp_path / "table.md"), "--eval-episodes", "8", "--window", "2")
     assert (out / "learning_curves_free.png").is_file() and (out / "learning_curves_free.svg").is_file()
     table = (tmp_path / "table.md").read_text()
-    assert "| free | per_maddpg | 2 |" in table
+    assert "| free | per_maddpg | 2 |" in table and "episodes to success 0.9" in table
     assert "| free | olfati_saber |" in table and "| free | random |" in table
     assert "wrote" in proc.stdout
 
