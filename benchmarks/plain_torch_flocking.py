@@ -158,10 +158,13 @@ class PlainTorchFlocking(_Episodes):
         # Rewards on the state after the step, eq. (13)-(17).
         geo = self._geometry()
         d_rr, d_ro, d_t = geo["d_rr"], geo["d_ro"], geo["d_t"]
+        # The safety thresholds, shifted by the reward margins (0 = the paper's eq. 14-16).
+        rho_n, rho_c = cfg.rho_n + r.separation_margin, cfg.rho_c - r.cohesion_margin
+        rho_o = cfg.rho_o + r.obstacle_margin
         goal = torch.where(d_t <= cfg.rho_g, r.r_goal, -d_t)
-        sep = torch.where(d_rr >= cfg.rho_n, r.r_avoid, d_rr - cfg.rho_n).masked_fill(~self.not_self, 0).sum(-1)
-        coh = torch.where(d_rr <= cfg.rho_c, r.r_comm, cfg.rho_c - d_rr).masked_fill(~self.not_self, 0).sum(-1)
-        obst = torch.where(d_ro >= cfg.rho_o, r.r_obstacle, d_ro - cfg.rho_o).sum(-1)
+        sep = torch.where(d_rr >= rho_n, r.r_avoid, d_rr - rho_n).masked_fill(~self.not_self, 0).sum(-1)
+        coh = torch.where(d_rr <= rho_c, r.r_comm, rho_c - d_rr).masked_fill(~self.not_self, 0).sum(-1)
+        obst = torch.where(d_ro >= rho_o, r.r_obstacle, d_ro - rho_o).sum(-1)
         s0, s1 = vel_before.norm(dim=-1), self.vel.norm(dim=-1)
         moving = (s0 >= cfg.smooth_min_speed) & (s1 >= cfg.smooth_min_speed)
         cos = ((vel_before * self.vel).sum(-1) / torch.where(moving, s0 * s1, 1.0)).clamp(-1.0, 1.0)
@@ -272,10 +275,12 @@ class PlainTorchFlockingEnvLast(_Episodes):
 
         geo = self._geometry()
         d_rr, d_ro, d_t = geo["d_rr"], geo["d_ro"], geo["d_t"]  # [N, N, B], [N, M, B], [N, B]
+        rho_n, rho_c = cfg.rho_n + r.separation_margin, cfg.rho_c - r.cohesion_margin
+        rho_o = cfg.rho_o + r.obstacle_margin
         goal = torch.where(d_t <= cfg.rho_g, r.r_goal, -d_t)
-        sep = (torch.where(d_rr >= cfg.rho_n, r.r_avoid, d_rr - cfg.rho_n) * self.pair_mask).sum(1)
-        coh = (torch.where(d_rr <= cfg.rho_c, r.r_comm, cfg.rho_c - d_rr) * self.pair_mask).sum(1)
-        obst = torch.where(d_ro >= cfg.rho_o, r.r_obstacle, d_ro - cfg.rho_o).sum(1)
+        sep = (torch.where(d_rr >= rho_n, r.r_avoid, d_rr - rho_n) * self.pair_mask).sum(1)
+        coh = (torch.where(d_rr <= rho_c, r.r_comm, rho_c - d_rr) * self.pair_mask).sum(1)
+        obst = torch.where(d_ro >= rho_o, r.r_obstacle, d_ro - rho_o).sum(1)
         s0, s1 = self._norm(vel_before), self._norm(self.vel)
         moving = (s0 >= cfg.smooth_min_speed) & (s1 >= cfg.smooth_min_speed)
         cos = ((vel_before * self.vel).sum(-2) / torch.where(moving, s0 * s1, 1.0)).clamp(-1.0, 1.0)
