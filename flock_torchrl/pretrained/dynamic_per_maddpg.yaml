@@ -1,5 +1,5 @@
-# training config of dynamic_per_maddpg.pt; trained for 18000 episodes
-seed: 1
+# training config of dynamic_per_maddpg.pt; trained for 32000 episodes
+seed: 0
 device: cpu
 resume: null
 checkpoint: null
@@ -94,8 +94,8 @@ replay:
 logger:
   backend: tensorboard
 train:
-  episodes: 20000
-  eval_every: 1000
+  episodes: 60000
+  eval_every: 2000
   eval_episodes: 100
   eval_seed: 1000
   checkpoint_every: 5000

@@ -1,5 +1,5 @@
-# training config of static_per_maddpg.pt; trained for 19000 episodes
-seed: 2
+# training config of static_per_maddpg.pt; trained for 52000 episodes
+seed: 0
 device: cpu
 resume: null
 checkpoint: null
@@ -94,8 +94,8 @@ replay:
 logger:
   backend: tensorboard
 train:
-  episodes: 20000
-  eval_every: 1000
+  episodes: 60000
+  eval_every: 2000
   eval_episodes: 100
   eval_seed: 1000
   checkpoint_every: 5000
