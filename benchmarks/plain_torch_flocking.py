@@ -158,9 +158,7 @@ class PlainTorchFlocking(_Episodes):
         # Rewards on the state after the step, eq. (13)-(17).
         geo = self._geometry()
         d_rr, d_ro, d_t = geo["d_rr"], geo["d_ro"], geo["d_t"]
-        # The safety thresholds, shifted by the reward margins (0 = the paper's eq. 14-16).
-        rho_n, rho_c = cfg.rho_n + r.separation_margin, cfg.rho_c - r.cohesion_margin
-        rho_o = cfg.rho_o + r.obstacle_margin
+        rho_n, rho_c, rho_o = cfg.penalty_thresholds  # rho's shifted by the reward margins (0: eq. 14-16)
         goal = torch.where(d_t <= cfg.rho_g, r.r_goal, -d_t)
         sep = torch.where(d_rr >= rho_n, r.r_avoid, d_rr - rho_n).masked_fill(~self.not_self, 0).sum(-1)
         coh = torch.where(d_rr <= rho_c, r.r_comm, rho_c - d_rr).masked_fill(~self.not_self, 0).sum(-1)
@@ -275,8 +273,7 @@ class PlainTorchFlockingEnvLast(_Episodes):
 
         geo = self._geometry()
         d_rr, d_ro, d_t = geo["d_rr"], geo["d_ro"], geo["d_t"]  # [N, N, B], [N, M, B], [N, B]
-        rho_n, rho_c = cfg.rho_n + r.separation_margin, cfg.rho_c - r.cohesion_margin
-        rho_o = cfg.rho_o + r.obstacle_margin
+        rho_n, rho_c, rho_o = cfg.penalty_thresholds
         goal = torch.where(d_t <= cfg.rho_g, r.r_goal, -d_t)
         sep = (torch.where(d_rr >= rho_n, r.r_avoid, d_rr - rho_n) * self.pair_mask).sum(1)
         coh = (torch.where(d_rr <= rho_c, r.r_comm, rho_c - d_rr) * self.pair_mask).sum(1)

@@ -27,7 +27,7 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf
 
-from flock_torchrl.evaluate import baseline_policy, evaluate, load_policy, resolve_checkpoint
+from flock_torchrl.evaluate import baseline_policy, evaluate, evaluate_checkpoint, resolve_checkpoint
 from flock_torchrl.trainers.builders import make_env
 from flock_torchrl.trainers.checkpoint import load_checkpoint
 
@@ -52,8 +52,8 @@ def check_scenario(scenario: str, checkpoint: str, episodes: int, seed: int) -> 
     payload = load_checkpoint(resolve_checkpoint(checkpoint))
     env_cfg = OmegaConf.create(payload["config"]["env"])
     eval_cfg = OmegaConf.create({"episodes": episodes, "num_envs": episodes, "seed": seed})
+    learned = evaluate_checkpoint(checkpoint, episodes, seed)
     probe = make_env(env_cfg, num_envs=1, seed=seed, device="cpu")
-    learned, _, _ = evaluate(load_policy(payload, probe), env_cfg, eval_cfg, "cpu")
     reference, _, _ = evaluate(baseline_policy("olfati_saber", probe, seed), env_cfg, eval_cfg, "cpu")
     passed = criteria(learned, reference, scenario)
     return {"checkpoint": checkpoint, "trained_episodes": payload["counters"]["episodes"],

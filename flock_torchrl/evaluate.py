@@ -90,6 +90,16 @@ def evaluate(policy: TensorDictModuleBase, env_cfg: DictConfig, eval_cfg: DictCo
     return metrics, first, env
 
 
+def evaluate_checkpoint(path: str | Path, episodes: int, seed: int, device: str = "cpu") -> dict[str, float]:
+    """Mean metrics of a checkpoint's deterministic policy on ``episodes`` fresh episodes of env seed ``seed``,
+    in the env it was trained in."""
+    payload = load_checkpoint(resolve_checkpoint(str(path)), map_location=device)
+    env_cfg = OmegaConf.create(payload["config"]["env"])
+    policy = load_policy(payload, make_env(env_cfg, num_envs=1, seed=seed, device=device))
+    eval_cfg = OmegaConf.create({"episodes": episodes, "num_envs": episodes, "seed": seed})
+    return evaluate(policy, env_cfg, eval_cfg, device)[0]
+
+
 def _env_overridden() -> bool:
     return any(o.split("=")[0].lstrip("+~").startswith("env") for o in HydraConfig.get().overrides.task)
 

@@ -129,7 +129,7 @@ class FlockingConfig:
                 f"[-{self.arena_half_size}, {self.arena_half_size}]"
             )
         self.reward.validate()
-        low, high = self.rho_n + self.reward.separation_margin, self.rho_c - self.reward.cohesion_margin
+        low, high, _ = self.penalty_thresholds
         if low > high:
             raise ValueError(
                 f"reward margins leave no admissible robot spacing: rho_n + separation_margin = {low:g} > "
@@ -151,6 +151,12 @@ class FlockingConfig:
         if "start_center" in values:
             values["start_center"] = tuple(values["start_center"])
         return cls(**values, reward=reward_cfg).validate()
+
+    @property
+    def penalty_thresholds(self) -> tuple[float, float, float]:
+        """Where R^s, R^c and R^o start to penalise: ``(ρ_n + m_n, ρ_c - m_c, ρ_o + m_o)``."""
+        r = self.reward
+        return self.rho_n + r.separation_margin, self.rho_c - r.cohesion_margin, self.rho_o + r.obstacle_margin
 
     def replace(self, **changes: Any) -> "FlockingConfig":
         return replace(self, **changes).validate()

@@ -64,11 +64,12 @@ def reward_terms(
 ) -> dict[str, torch.Tensor]:
     """All five unweighted terms, keyed as they are reported under ``("agents", "info")``."""
     r = config.reward
+    rho_n, rho_c, rho_o = config.penalty_thresholds
     return {
         "reward_goal": goal_term(dist_to_target, config.rho_g, r.r_goal),
-        "reward_separation": separation_term(robot_dist, other_mask, config.rho_n + r.separation_margin, r.r_avoid),
-        "reward_cohesion": cohesion_term(robot_dist, other_mask, config.rho_c - r.cohesion_margin, r.r_comm),
-        "reward_obstacle": obstacle_term(obstacle_dist, config.rho_o + r.obstacle_margin, r.r_obstacle),
+        "reward_separation": separation_term(robot_dist, other_mask, rho_n, r.r_avoid),
+        "reward_cohesion": cohesion_term(robot_dist, other_mask, rho_c, r.r_comm),
+        "reward_obstacle": obstacle_term(obstacle_dist, rho_o, r.r_obstacle),
         "reward_smooth": smooth_term(vel_before, vel_after, config.smooth_min_speed),
     }
 

@@ -46,23 +46,14 @@ def candidate_checkpoint(source: str | Path) -> Path:
     return source
 
 
-def validation_return(checkpoint: Path, episodes: int, seed: int) -> float:
-    """Mean episode return of ``checkpoint``'s deterministic policy on ``episodes`` episodes of env seed ``seed``."""
-    from flock_torchrl.evaluate import evaluate, load_policy
-    from flock_torchrl.trainers.builders import make_env
-
-    payload = load_checkpoint(checkpoint)
-    env_cfg = OmegaConf.create(payload["config"]["env"])
-    policy = load_policy(payload, make_env(env_cfg, num_envs=1, seed=seed, device="cpu"))
-    eval_cfg = OmegaConf.create({"episodes": episodes, "num_envs": episodes, "seed": seed})
-    return evaluate(policy, env_cfg, eval_cfg, "cpu")[0]["episode_return"]
-
-
 def select_policy(sources: list[str | Path], episodes: int, seed: int) -> tuple[Path, dict[Path, float]]:
-    """The candidate with the highest :func:`validation_return`, and every candidate's return."""
-    returns = {candidate_checkpoint(s): 0.0 for s in sources}
-    for path in returns:
-        returns[path] = validation_return(path, episodes, seed)
+    """The candidate with the highest mean return on ``episodes`` episodes of env seed ``seed``, and every
+    candidate's return."""
+    from flock_torchrl.evaluate import evaluate_checkpoint
+
+    returns = {}
+    for path in map(candidate_checkpoint, sources):
+        returns[path] = evaluate_checkpoint(path, episodes, seed)["episode_return"]
         logger.info("%s: validation return %.2f", path, returns[path])
     return max(returns, key=returns.get), returns
 

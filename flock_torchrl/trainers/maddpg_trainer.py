@@ -134,7 +134,8 @@ class MADDPGTrainer:
         per_agent_sample = self.cfg.algorithm.sample_per_agent
         batch = None
         stats = []
-        self.optimizers.set_lr_scale(lr_scale(self.cfg, self.counters.update_rounds))
+        if self.cfg.algorithm.lr_final_fraction < 1.0:
+            self.optimizers.set_lr_scale(lr_scale(self.cfg, self.counters.update_rounds))
         for agent in range(self.loss.n_agents):
             if batch is None or per_agent_sample:
                 with self.timer("replay_sample"):
