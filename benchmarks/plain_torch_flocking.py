@@ -25,7 +25,7 @@ from flock_torchrl.envs.config import FlockingConfig
 
 # Paper §V.A start positions for three robots (FlockingEnv uses the same).
 PAPER_START_N3 = ((-0.7, 0.7), (-0.7, 0.9), (-0.9, 0.7))
-TERMS = ("goal", "separation", "cohesion", "obstacle", "smooth")
+TERMS = ("goal", "separation", "cohesion", "obstacle", "smooth", "consensus")
 
 
 @dataclass
@@ -167,8 +167,11 @@ class PlainTorchFlocking(_Episodes):
         moving = (s0 >= cfg.smooth_min_speed) & (s1 >= cfg.smooth_min_speed)
         cos = ((vel_before * self.vel).sum(-1) / torch.where(moving, s0 * s1, 1.0)).clamp(-1.0, 1.0)
         smooth = torch.where(moving, -torch.arccos(cos), 0.0)
-        reward = r.w_goal * goal + r.w_separation * sep + r.w_cohesion * coh + r.w_obstacle * obst + r.w_smooth * smooth
-        terms = dict(zip(TERMS, (t.unsqueeze(-1) for t in (goal, sep, coh, obst, smooth))))
+        rel_vel = (self.vel.unsqueeze(1) - self.vel.unsqueeze(2)).norm(dim=-1)  # [B, i, j]
+        consensus = -rel_vel.masked_fill(~self.not_self, 0).sum(-1)
+        reward = (r.w_goal * goal + r.w_separation * sep + r.w_cohesion * coh + r.w_obstacle * obst
+                  + r.w_smooth * smooth + r.w_consensus * consensus)
+        terms = dict(zip(TERMS, (t.unsqueeze(-1) for t in (goal, sep, coh, obst, smooth, consensus))))
         return self._output(geo, reward.unsqueeze(-1), terms, self.steps >= cfg.max_steps)
 
     def _geometry(self) -> dict[str, torch.Tensor]:
@@ -282,8 +285,10 @@ class PlainTorchFlockingEnvLast(_Episodes):
         moving = (s0 >= cfg.smooth_min_speed) & (s1 >= cfg.smooth_min_speed)
         cos = ((vel_before * self.vel).sum(-2) / torch.where(moving, s0 * s1, 1.0)).clamp(-1.0, 1.0)
         smooth = torch.where(moving, -torch.arccos(cos), 0.0)
-        reward = r.w_goal * goal + r.w_separation * sep + r.w_cohesion * coh + r.w_obstacle * obst + r.w_smooth * smooth
-        terms = dict(zip(TERMS, (t.T.unsqueeze(-1) for t in (goal, sep, coh, obst, smooth))))
+        consensus = -(self._norm(self.vel.unsqueeze(0) - self.vel.unsqueeze(1)) * self.pair_mask).sum(1)
+        reward = (r.w_goal * goal + r.w_separation * sep + r.w_cohesion * coh + r.w_obstacle * obst
+                  + r.w_smooth * smooth + r.w_consensus * consensus)
+        terms = dict(zip(TERMS, (t.T.unsqueeze(-1) for t in (goal, sep, coh, obst, smooth, consensus))))
         return self._output(geo, reward.T.unsqueeze(-1), terms, self.steps >= cfg.max_steps)
 
     def _geometry(self) -> dict[str, torch.Tensor]:

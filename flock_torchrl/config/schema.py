@@ -20,6 +20,7 @@ class RewardSchema:
     w_cohesion: float = MISSING
     w_obstacle: float = MISSING
     w_smooth: float = MISSING
+    w_consensus: float = MISSING
     r_goal: float = MISSING
     r_avoid: float = MISSING
     r_comm: float = MISSING

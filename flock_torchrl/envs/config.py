@@ -32,6 +32,7 @@ class RewardConfig:
     w_cohesion: float = 2.0
     w_obstacle: float = 20.0
     w_smooth: float = 0.05
+    w_consensus: float = 0.0
     r_goal: float = 1.0
     r_avoid: float = 0.001
     r_comm: float = 0.01

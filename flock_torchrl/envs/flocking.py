@@ -16,7 +16,9 @@ from flock_torchrl.envs.spawn import draw_obstacles, draw_targets, start_positio
 
 logger = logging.getLogger(__name__)
 
-REWARD_TERM_KEYS = ("reward_goal", "reward_separation", "reward_cohesion", "reward_obstacle", "reward_smooth")
+REWARD_TERM_KEYS = (
+    "reward_goal", "reward_separation", "reward_cohesion", "reward_obstacle", "reward_smooth", "reward_consensus",
+)
 STATE_KEYS = ("robot_pos", "robot_vel", "obstacle_pos", "obstacle_vel", "target_pos")
 
 

@@ -1,4 +1,4 @@
-"""The five reward terms of eq. (13)-(17), computed on the state after a step.
+"""The five reward terms of eq. (13)-(17), and an optional velocity-consensus term, on the state after a step.
 
 The safety terms take their thresholds from the config with a *margin*: R^s penalises ``d_ij < ρ_n + m_n``,
 R^c penalises ``d_ij > ρ_c - m_c`` and R^o penalises ``d_ik < ρ_o + m_o``. With all margins 0 these are the
@@ -7,6 +7,9 @@ makes the penalty start before the violation that the metric counts (see ``conf/
 
 Pairwise inputs have shape ``[N, K, *batch]`` (robot i, other entity k); the terms come out as
 ``[N, *batch]``, *unweighted*; :func:`weighted_reward` applies the weights ω of eq. (12).
+
+R^v (:func:`consensus_term`) is not in the paper: it is the velocity-matching part of Olfati-Saber's flocking
+protocol, ``-Σ_j ‖v_i - v_j‖``. With ``w_consensus = 0`` the reward is the paper's eq. (12).
 """
 from __future__ import annotations
 
@@ -14,6 +17,7 @@ import torch
 
 from flock_torchrl.envs.config import FlockingConfig, RewardConfig
 from flock_torchrl.envs.dynamics import planar_norm
+from flock_torchrl.envs.perception import pairwise_offsets
 
 
 def goal_term(dist_to_target: torch.Tensor, rho_g: float, r_goal: float) -> torch.Tensor:
@@ -53,6 +57,15 @@ def smooth_term(vel_before: torch.Tensor, vel_after: torch.Tensor, min_speed: fl
     return torch.where(moving, -torch.arccos(cosine), 0.0)
 
 
+def consensus_term(vel_after: torch.Tensor, other_mask: torch.Tensor) -> torch.Tensor:
+    """R^v (ours): ``-Σ_{j≠i} ‖v_i - v_j‖`` over all other robots, from env-last velocities ``[N, 2, B]``.
+
+    All pairs, not only communication neighbours, so that leaving the chain never lowers the penalty.
+    """
+    relative_speed = planar_norm(pairwise_offsets(vel_after, vel_after))  # [N, N, B]
+    return -(relative_speed * other_mask).sum(1)
+
+
 def reward_terms(
     config: FlockingConfig,
     dist_to_target: torch.Tensor,
@@ -62,7 +75,7 @@ def reward_terms(
     vel_before: torch.Tensor,
     vel_after: torch.Tensor,
 ) -> dict[str, torch.Tensor]:
-    """All five unweighted terms, keyed as they are reported under ``("agents", "info")``."""
+    """All six unweighted terms, keyed as they are reported under ``("agents", "info")``."""
     r = config.reward
     rho_n, rho_c, rho_o = config.penalty_thresholds
     return {
@@ -71,15 +84,17 @@ def reward_terms(
         "reward_cohesion": cohesion_term(robot_dist, other_mask, rho_c, r.r_comm),
         "reward_obstacle": obstacle_term(obstacle_dist, rho_o, r.r_obstacle),
         "reward_smooth": smooth_term(vel_before, vel_after, config.smooth_min_speed),
+        "reward_consensus": consensus_term(vel_after, other_mask),
     }
 
 
 def weighted_reward(terms: dict[str, torch.Tensor], weights: RewardConfig) -> torch.Tensor:
-    """Eq. (12): ``ω_g R^g + ω_s R^s + ω_c R^c + ω_o R^o + ω_p R^p``."""
+    """Eq. (12): ``ω_g R^g + ω_s R^s + ω_c R^c + ω_o R^o + ω_p R^p``, plus ``ω_v R^v`` (ours)."""
     return (
         weights.w_goal * terms["reward_goal"]
         + weights.w_separation * terms["reward_separation"]
         + weights.w_cohesion * terms["reward_cohesion"]
         + weights.w_obstacle * terms["reward_obstacle"]
         + weights.w_smooth * terms["reward_smooth"]
+        + weights.w_consensus * terms["reward_consensus"]
     )

@@ -190,13 +190,25 @@ def test_smooth_term_is_minus_turning_angle():
     assert out["agents", "info", "reward_smooth"].item() == 0.0
 
 
+def test_consensus_term_is_minus_summed_relative_speed():
+    config = FlockingConfig(scenario="free", n_robots=3, dt=1.0, max_accel=10.0, max_speed=10.0)
+    env = FlockingEnv(num_envs=1, config=config, seed=0)
+    env.reset()
+    env.set_state(robot_vel=torch.zeros(1, 3, 2))
+    out = step_with(env, torch.tensor([[[3.0, 0.0], [0.0, 4.0], [3.0, 0.0]]]))  # v after: (3,0), (0,4), (3,0)
+    # robot 0: |v0 - v1| = 5, |v0 - v2| = 0; robot 1: 5 + 5; robot 2: 5 + 0
+    expected = torch.tensor([[[-5.0], [-10.0], [-5.0]]])
+    torch.testing.assert_close(out["agents", "info", "reward_consensus"], expected)
+
+
 def test_reward_is_weighted_sum_of_terms():
-    weights = RewardConfig(w_goal=1.5, w_separation=3.0, w_cohesion=0.7, w_obstacle=2.0, w_smooth=0.1)
+    weights = RewardConfig(w_goal=1.5, w_separation=3.0, w_cohesion=0.7, w_obstacle=2.0, w_smooth=0.1,
+                           w_consensus=0.3)
     env = FlockingEnv(num_envs=8, scenario="dynamic", seed=3, reward=weights)
     td = env.rollout(30)
     info = td["next", "agents", "info"]
     expected = (1.5 * info["reward_goal"] + 3.0 * info["reward_separation"] + 0.7 * info["reward_cohesion"]
-                + 2.0 * info["reward_obstacle"] + 0.1 * info["reward_smooth"])
+                + 2.0 * info["reward_obstacle"] + 0.1 * info["reward_smooth"] + 0.3 * info["reward_consensus"])
     torch.testing.assert_close(td["next", "agents", "reward"], expected)
 
 
