@@ -25,7 +25,7 @@ from flock_torchrl.envs.config import FlockingConfig
 
 # Paper §V.A start positions for three robots (FlockingEnv uses the same).
 PAPER_START_N3 = ((-0.7, 0.7), (-0.7, 0.9), (-0.9, 0.7))
-TERMS = ("goal", "separation", "cohesion", "obstacle", "smooth", "consensus")
+TERMS = ("goal", "separation", "cohesion", "obstacle", "smooth", "consensus", "wall")
 
 
 @dataclass
@@ -145,6 +145,7 @@ class PlainTorchFlocking(_Episodes):
         vel_before = self.vel
         vel = self._clip_norm(vel_before + accel * cfg.dt, cfg.max_speed)
         pos = self.pos + vel_before * cfg.dt
+        unconfined = vel
         if cfg.wall_zero_velocity:
             vel = vel.masked_fill((pos.abs() > half) & (pos * vel > 0), 0.0)
         self.pos, self.vel = pos.clamp(-half, half), vel
@@ -171,7 +172,9 @@ class PlainTorchFlocking(_Episodes):
         consensus = -rel_vel.masked_fill(~self.not_self, 0).sum(-1)
         reward = (r.w_goal * goal + r.w_separation * sep + r.w_cohesion * coh + r.w_obstacle * obst
                   + r.w_smooth * smooth + r.w_consensus * consensus)
-        terms = dict(zip(TERMS, (t.unsqueeze(-1) for t in (goal, sep, coh, obst, smooth, consensus))))
+        wall = -(unconfined - vel).norm(dim=-1)
+        reward = reward + r.w_wall * wall
+        terms = dict(zip(TERMS, (t.unsqueeze(-1) for t in (goal, sep, coh, obst, smooth, consensus, wall))))
         return self._output(geo, reward.unsqueeze(-1), terms, self.steps >= cfg.max_steps)
 
     def _geometry(self) -> dict[str, torch.Tensor]:
@@ -264,6 +267,7 @@ class PlainTorchFlockingEnvLast(_Episodes):
         vel_before = self.vel
         vel = self._clip_norm(vel_before + accel * cfg.dt, cfg.max_speed)
         pos = self.pos + vel_before * cfg.dt
+        unconfined = vel
         if cfg.wall_zero_velocity:
             vel = vel.masked_fill((pos.abs() > half) & (pos * vel > 0), 0.0)
         self.pos, self.vel = pos.clamp(-half, half), vel
@@ -288,7 +292,9 @@ class PlainTorchFlockingEnvLast(_Episodes):
         consensus = -(self._norm(self.vel.unsqueeze(0) - self.vel.unsqueeze(1)) * self.pair_mask).sum(1)
         reward = (r.w_goal * goal + r.w_separation * sep + r.w_cohesion * coh + r.w_obstacle * obst
                   + r.w_smooth * smooth + r.w_consensus * consensus)
-        terms = dict(zip(TERMS, (t.T.unsqueeze(-1) for t in (goal, sep, coh, obst, smooth, consensus))))
+        wall = -self._norm(unconfined - vel)
+        reward = reward + r.w_wall * wall
+        terms = dict(zip(TERMS, (t.T.unsqueeze(-1) for t in (goal, sep, coh, obst, smooth, consensus, wall))))
         return self._output(geo, reward.T.unsqueeze(-1), terms, self.steps >= cfg.max_steps)
 
     def _geometry(self) -> dict[str, torch.Tensor]:

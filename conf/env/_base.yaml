@@ -35,6 +35,7 @@ reward:
   w_obstacle: 20.0     # as for separation
   w_smooth: 0.05       # R^p is up to pi per step; small so that braking at the target is not punished
   w_consensus: 0.0     # R^v = -sum_j |v_i - v_j| (ours, not in the paper; 0 = the paper's eq. (12))
+  w_wall: 0.0          # R^w = -(speed the wall took away this step) (ours, not in the paper)
   r_goal: 1.0          # bonus per step inside rho_g; a jump from -0.125 to +1 marks arrival clearly
   # The paper's r_avoid / r_comm / r_obstacle are positive constants paid per safe pair on every step.
   # Multiplied by the weights above they add a constant offset per step (e.g. 0.05 x 10 x 7 pairs = 3.5 with

@@ -21,6 +21,7 @@ class RewardSchema:
     w_obstacle: float = MISSING
     w_smooth: float = MISSING
     w_consensus: float = MISSING
+    w_wall: float = MISSING
     r_goal: float = MISSING
     r_avoid: float = MISSING
     r_comm: float = MISSING

@@ -33,6 +33,7 @@ class RewardConfig:
     w_obstacle: float = 20.0
     w_smooth: float = 0.05
     w_consensus: float = 0.0
+    w_wall: float = 0.0
     r_goal: float = 1.0
     r_avoid: float = 0.001
     r_comm: float = 0.01

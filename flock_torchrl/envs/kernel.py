@@ -74,14 +74,17 @@ def advance(
         world.pos, world.vel, action, mass=config.robot_mass, dt=config.dt,
         max_accel=config.max_accel, max_speed=config.max_speed,
     )
-    pos, vel = confine_robots(pos, vel, config.arena_half_size, config.wall_zero_velocity)
+    pos, confined_vel = confine_robots(pos, vel, config.arena_half_size, config.wall_zero_velocity)
+    wall_impact = planar_norm(vel - confined_vel)  # [N, B]: speed the wall took away
+    vel = confined_vel
     obstacle_pos, obstacle_vel = world.obstacle_pos, world.obstacle_vel
     if config.dynamic_obstacles and obstacle_pos.shape[0]:
         obstacle_pos, obstacle_vel = move_obstacles(obstacle_pos, obstacle_vel, config.dt, config.arena_half_size)
     new_world = WorldState(pos, vel, obstacle_pos, obstacle_vel, world.target)
     geo = geometry(new_world)
     terms = reward_terms(
-        config, geo["dist_to_target"], geo["robot_dist"], topology.other_mask, geo["obstacle_dist"], world.vel, vel
+        config, geo["dist_to_target"], geo["robot_dist"], topology.other_mask, geo["obstacle_dist"], world.vel, vel,
+        wall_impact,
     )
     reward = weighted_reward(terms, config.reward).T.unsqueeze(-1)
     terms_public = {key: value.T.unsqueeze(-1) for key, value in terms.items()}

@@ -8,8 +8,12 @@ makes the penalty start before the violation that the metric counts (see ``conf/
 Pairwise inputs have shape ``[N, K, *batch]`` (robot i, other entity k); the terms come out as
 ``[N, *batch]``, *unweighted*; :func:`weighted_reward` applies the weights ω of eq. (12).
 
-R^v (:func:`consensus_term`) is not in the paper: it is the velocity-matching part of Olfati-Saber's flocking
-protocol, ``-Σ_j ‖v_i - v_j‖``. With ``w_consensus = 0`` the reward is the paper's eq. (12).
+Two terms are ours, not the paper's; with their weights at 0 the reward is the paper's eq. (12):
+
+* R^v (:func:`consensus_term`), the velocity-matching part of Olfati-Saber's flocking protocol,
+  ``-Σ_j ‖v_i - v_j‖``;
+* R^w (:func:`wall_term`), ``-`` the speed a wall took from the robot on this step. Without it the arena's
+  walls are a free brake: the policies learn to hit them at full speed next to a corner target.
 """
 from __future__ import annotations
 
@@ -66,6 +70,11 @@ def consensus_term(vel_after: torch.Tensor, other_mask: torch.Tensor) -> torch.T
     return -(relative_speed * other_mask).sum(1)
 
 
+def wall_term(wall_impact: torch.Tensor) -> torch.Tensor:
+    """R^w (ours): ``-`` the speed ``[N, B]`` the arena wall removed from each robot on this step."""
+    return -wall_impact
+
+
 def reward_terms(
     config: FlockingConfig,
     dist_to_target: torch.Tensor,
@@ -74,8 +83,9 @@ def reward_terms(
     obstacle_dist: torch.Tensor,
     vel_before: torch.Tensor,
     vel_after: torch.Tensor,
+    wall_impact: torch.Tensor,
 ) -> dict[str, torch.Tensor]:
-    """All six unweighted terms, keyed as they are reported under ``("agents", "info")``."""
+    """All seven unweighted terms, keyed as they are reported under ``("agents", "info")``."""
     r = config.reward
     rho_n, rho_c, rho_o = config.penalty_thresholds
     return {
@@ -85,11 +95,12 @@ def reward_terms(
         "reward_obstacle": obstacle_term(obstacle_dist, rho_o, r.r_obstacle),
         "reward_smooth": smooth_term(vel_before, vel_after, config.smooth_min_speed),
         "reward_consensus": consensus_term(vel_after, other_mask),
+        "reward_wall": wall_term(wall_impact),
     }
 
 
 def weighted_reward(terms: dict[str, torch.Tensor], weights: RewardConfig) -> torch.Tensor:
-    """Eq. (12): ``ω_g R^g + ω_s R^s + ω_c R^c + ω_o R^o + ω_p R^p``, plus ``ω_v R^v`` (ours)."""
+    """Eq. (12): ``ω_g R^g + ω_s R^s + ω_c R^c + ω_o R^o + ω_p R^p``, plus ``ω_v R^v + ω_w R^w`` (ours)."""
     return (
         weights.w_goal * terms["reward_goal"]
         + weights.w_separation * terms["reward_separation"]
@@ -97,4 +108,5 @@ def weighted_reward(terms: dict[str, torch.Tensor], weights: RewardConfig) -> to
         + weights.w_obstacle * terms["reward_obstacle"]
         + weights.w_smooth * terms["reward_smooth"]
         + weights.w_consensus * terms["reward_consensus"]
+        + weights.w_wall * terms["reward_wall"]
     )

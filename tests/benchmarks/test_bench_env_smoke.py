@@ -13,7 +13,7 @@ import torch
 from flock_torchrl.envs import FlockingEnv, RewardConfig
 
 BENCH_DIR = Path(__file__).resolve().parents[2] / "benchmarks"
-TERMS = ("goal", "separation", "cohesion", "obstacle", "smooth", "consensus")
+TERMS = ("goal", "separation", "cohesion", "obstacle", "smooth", "consensus", "wall")
 
 
 def _plain_module():
@@ -72,7 +72,7 @@ def test_plain_reference_matches_flocking_env_step(scenario: str, layout: str) -
     """From FlockingEnv's own state, one plain step gives FlockingEnv's observation, terms, reward and state."""
     num_envs = 32
     # a non-zero consensus weight so that the reward check covers every term
-    env = FlockingEnv(num_envs=num_envs, scenario=scenario, seed=0, reward=RewardConfig(w_consensus=0.5))
+    env = FlockingEnv(num_envs=num_envs, scenario=scenario, seed=0, reward=RewardConfig(w_consensus=0.5, w_wall=0.7))
     sim = getattr(_plain_module(), layout)(num_envs, env.config, seed=1)
     gen = torch.Generator().manual_seed(0)
     td = env.reset()

@@ -201,14 +201,26 @@ def test_consensus_term_is_minus_summed_relative_speed():
     torch.testing.assert_close(out["agents", "info", "reward_consensus"], expected)
 
 
+def test_wall_term_is_minus_the_speed_the_wall_removed():
+    config = FlockingConfig(scenario="free", n_robots=1, dt=0.1)
+    env = FlockingEnv(num_envs=1, config=config, seed=0)
+    env.reset()
+    env.set_state(robot_pos=torch.tensor([[[0.99, 0.0]]]), robot_vel=torch.tensor([[[1.5, 0.5]]]))
+    out = step_with(env, torch.zeros(1, 1, 2))  # crosses x = 1: the wall zeroes v_x = 1.5, keeps v_y
+    assert out["agents", "info", "reward_wall"].item() == pytest.approx(-1.5)
+    out = step_with(env, torch.zeros(1, 1, 2))  # sliding along the wall: nothing removed
+    assert out["agents", "info", "reward_wall"].item() == 0.0
+
+
 def test_reward_is_weighted_sum_of_terms():
     weights = RewardConfig(w_goal=1.5, w_separation=3.0, w_cohesion=0.7, w_obstacle=2.0, w_smooth=0.1,
-                           w_consensus=0.3)
+                           w_consensus=0.3, w_wall=0.4)
     env = FlockingEnv(num_envs=8, scenario="dynamic", seed=3, reward=weights)
     td = env.rollout(30)
     info = td["next", "agents", "info"]
     expected = (1.5 * info["reward_goal"] + 3.0 * info["reward_separation"] + 0.7 * info["reward_cohesion"]
-                + 2.0 * info["reward_obstacle"] + 0.1 * info["reward_smooth"] + 0.3 * info["reward_consensus"])
+                + 2.0 * info["reward_obstacle"] + 0.1 * info["reward_smooth"] + 0.3 * info["reward_consensus"]
+                + 0.4 * info["reward_wall"])
     torch.testing.assert_close(td["next", "agents", "reward"], expected)
 
 
