@@ -29,6 +29,7 @@ class RewardSchema:
     separation_margin: float = MISSING
     cohesion_margin: float = MISSING
     obstacle_margin: float = MISSING
+    cohesion_cap: Optional[float] = None
 
 
 @dataclass

@@ -41,10 +41,15 @@ class RewardConfig:
     separation_margin: float = 0.025
     cohesion_margin: float = 0.02
     obstacle_margin: float = 0.025
+    cohesion_cap: float | None = None
 
     def validate(self) -> None:
+        if self.cohesion_cap is not None and not (math.isfinite(self.cohesion_cap) and self.cohesion_cap > 0):
+            raise ValueError(f"reward.cohesion_cap must be null or a finite number > 0, got {self.cohesion_cap!r}")
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name == "cohesion_cap":
+                continue
             if not math.isfinite(value):
                 raise ValueError(f"reward.{f.name} must be finite, got {value!r}")
             if f.name.startswith("w_") and value < 0:

@@ -35,9 +35,19 @@ def separation_term(robot_dist: torch.Tensor, other_mask: torch.Tensor, rho_n: f
     return (per_pair * other_mask).sum(1)
 
 
-def cohesion_term(robot_dist: torch.Tensor, other_mask: torch.Tensor, rho_c: float, r_comm: float) -> torch.Tensor:
-    """Eq. (15) summed over the other robots j: ``r_comm`` if ``d_ij ≤ ρ_c`` else ``-(d_ij - ρ_c)``."""
-    per_pair = torch.where(robot_dist <= rho_c, r_comm, rho_c - robot_dist)
+def cohesion_term(
+    robot_dist: torch.Tensor, other_mask: torch.Tensor, rho_c: float, r_comm: float, cap: float | None = None
+) -> torch.Tensor:
+    """Eq. (15) summed over the other robots j: ``r_comm`` if ``d_ij ≤ ρ_c`` else ``-(d_ij - ρ_c)``.
+
+    ``cap`` (ours; ``None`` is the paper's eq. 15) bounds the penalty of one pair at ``-cap``, so a scattered
+    flock early in training does not drown the goal signal while a weight high enough to hold the chain
+    is used.
+    """
+    excess = robot_dist - rho_c
+    if cap is not None:
+        excess = excess.clamp_max(cap)
+    per_pair = torch.where(robot_dist <= rho_c, r_comm, -excess)
     return (per_pair * other_mask).sum(1)
 
 
@@ -91,7 +101,7 @@ def reward_terms(
     return {
         "reward_goal": goal_term(dist_to_target, config.rho_g, r.r_goal),
         "reward_separation": separation_term(robot_dist, other_mask, rho_n, r.r_avoid),
-        "reward_cohesion": cohesion_term(robot_dist, other_mask, rho_c, r.r_comm),
+        "reward_cohesion": cohesion_term(robot_dist, other_mask, rho_c, r.r_comm, r.cohesion_cap),
         "reward_obstacle": obstacle_term(obstacle_dist, rho_o, r.r_obstacle),
         "reward_smooth": smooth_term(vel_before, vel_after, config.smooth_min_speed),
         "reward_consensus": consensus_term(vel_after, other_mask),

@@ -201,6 +201,25 @@ def test_consensus_term_is_minus_summed_relative_speed():
     torch.testing.assert_close(out["agents", "info", "reward_consensus"], expected)
 
 
+def test_cohesion_cap_bounds_the_penalty_of_one_pair():
+    reward = RewardConfig(cohesion_margin=0.0, cohesion_cap=0.1)
+    config = FlockingConfig(scenario="free", n_robots=2, reward=reward)
+    env = FlockingEnv(num_envs=1, config=config, seed=0)
+    env.reset()
+    env.set_state(robot_pos=torch.tensor([[[-0.5, 0.0], [0.0, 0.0]]]), robot_vel=torch.zeros(1, 2, 2))
+    out = step_with(env, torch.zeros(1, 2, 2))  # 0.5 apart: the excess 0.3 is capped at 0.1
+    torch.testing.assert_close(out["agents", "info", "reward_cohesion"], torch.full((1, 2, 1), -0.1))
+    env.set_state(robot_pos=torch.tensor([[[-0.25, 0.0], [0.0, 0.0]]]), robot_vel=torch.zeros(1, 2, 2))
+    out = step_with(env, torch.zeros(1, 2, 2))  # 0.25 apart: below the cap, eq. (15) as is
+    torch.testing.assert_close(out["agents", "info", "reward_cohesion"], torch.full((1, 2, 1), -0.05))
+
+
+@pytest.mark.parametrize("cap", [0.0, -1.0, float("nan")])
+def test_cohesion_cap_must_be_positive(cap):
+    with pytest.raises(ValueError, match="cohesion_cap"):
+        FlockingConfig(reward=RewardConfig(cohesion_cap=cap)).validate()
+
+
 def test_wall_term_is_minus_the_speed_the_wall_removed():
     config = FlockingConfig(scenario="free", n_robots=1, dt=0.1)
     env = FlockingEnv(num_envs=1, config=config, seed=0)
