@@ -50,4 +50,6 @@ reward:
   cohesion_margin: 0.02      # robots aim for <= 0.18 apart, so drift does not break the 0.2 chain
   obstacle_margin: 0.025     # as for separation; 0.05 squeezed the free space near targets with an obstacle
                              # close by, and robots then sat inside each other's rho_n (docs/reward_design.md)
+  collision_cost: 0.0        # (ours) extra R^s cost of a pair inside the bare rho_n (what CCBRR counts)
+  obstacle_collision_cost: 0.0   # (ours) the same for R^o and the bare rho_o (CCBRO)
   cohesion_cap: null         # (ours) bound on one pair's R^c penalty, in metres of excess; null = eq. (15)

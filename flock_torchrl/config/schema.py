@@ -29,6 +29,8 @@ class RewardSchema:
     separation_margin: float = MISSING
     cohesion_margin: float = MISSING
     obstacle_margin: float = MISSING
+    collision_cost: float = MISSING
+    obstacle_collision_cost: float = MISSING
     cohesion_cap: Optional[float] = None
 
 

@@ -41,6 +41,8 @@ class RewardConfig:
     separation_margin: float = 0.025
     cohesion_margin: float = 0.02
     obstacle_margin: float = 0.025
+    collision_cost: float = 0.0
+    obstacle_collision_cost: float = 0.0
     cohesion_cap: float | None = None
 
     def validate(self) -> None:
@@ -54,7 +56,7 @@ class RewardConfig:
                 raise ValueError(f"reward.{f.name} must be finite, got {value!r}")
             if f.name.startswith("w_") and value < 0:
                 raise ValueError(f"reward.{f.name} must be >= 0 (the paper's weights are positive), got {value!r}")
-            if f.name.endswith("_margin") and value < 0:
+            if (f.name.endswith("_margin") or f.name.endswith("_cost")) and value < 0:
                 raise ValueError(f"reward.{f.name} must be >= 0 (it widens a safety distance), got {value!r}")
 
 

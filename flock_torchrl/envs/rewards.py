@@ -29,9 +29,23 @@ def goal_term(dist_to_target: torch.Tensor, rho_g: float, r_goal: float) -> torc
     return torch.where(dist_to_target <= rho_g, r_goal, -dist_to_target)
 
 
-def separation_term(robot_dist: torch.Tensor, other_mask: torch.Tensor, rho_n: float, r_avoid: float) -> torch.Tensor:
-    """Eq. (14) summed over the other robots j: ``r_avoid`` if ``d_ij ≥ ρ_n`` else ``-(ρ_n - d_ij)``."""
+def separation_term(
+    robot_dist: torch.Tensor,
+    other_mask: torch.Tensor,
+    rho_n: float,
+    r_avoid: float,
+    collision_distance: float = 0.0,
+    collision_cost: float = 0.0,
+) -> torch.Tensor:
+    """Eq. (14) summed over the other robots j: ``r_avoid`` if ``d_ij ≥ ρ_n`` else ``-(ρ_n - d_ij)``.
+
+    ``collision_cost`` (ours; 0 is eq. 14) is taken off, on top, for each pair closer than
+    ``collision_distance`` (the bare ρ_n that CCBRR counts). The linear penalty alone makes a shallow
+    collision cheaper than the goal bonus of one more step inside the target disk.
+    """
     per_pair = torch.where(robot_dist >= rho_n, r_avoid, robot_dist - rho_n)
+    if collision_cost:
+        per_pair = per_pair - collision_cost * (robot_dist < collision_distance).to(per_pair.dtype)
     return (per_pair * other_mask).sum(1)
 
 
@@ -51,9 +65,20 @@ def cohesion_term(
     return (per_pair * other_mask).sum(1)
 
 
-def obstacle_term(obstacle_dist: torch.Tensor, rho_o: float, r_obstacle: float) -> torch.Tensor:
-    """Eq. (16) summed over obstacles: ``r_obstacle`` if ``d_ik ≥ ρ_o`` else ``-(ρ_o - d_ik)``."""
+def obstacle_term(
+    obstacle_dist: torch.Tensor,
+    rho_o: float,
+    r_obstacle: float,
+    collision_distance: float = 0.0,
+    collision_cost: float = 0.0,
+) -> torch.Tensor:
+    """Eq. (16) summed over obstacles: ``r_obstacle`` if ``d_ik ≥ ρ_o`` else ``-(ρ_o - d_ik)``.
+
+    ``collision_cost`` as in :func:`separation_term`, for pairs closer than the bare ρ_o (CCBRO).
+    """
     per_pair = torch.where(obstacle_dist >= rho_o, r_obstacle, obstacle_dist - rho_o)
+    if collision_cost:
+        per_pair = per_pair - collision_cost * (obstacle_dist < collision_distance).to(per_pair.dtype)
     return per_pair.sum(1)
 
 
@@ -100,9 +125,11 @@ def reward_terms(
     rho_n, rho_c, rho_o = config.penalty_thresholds
     return {
         "reward_goal": goal_term(dist_to_target, config.rho_g, r.r_goal),
-        "reward_separation": separation_term(robot_dist, other_mask, rho_n, r.r_avoid),
+        "reward_separation": separation_term(
+            robot_dist, other_mask, rho_n, r.r_avoid, config.rho_n, r.collision_cost
+        ),
         "reward_cohesion": cohesion_term(robot_dist, other_mask, rho_c, r.r_comm, r.cohesion_cap),
-        "reward_obstacle": obstacle_term(obstacle_dist, rho_o, r.r_obstacle),
+        "reward_obstacle": obstacle_term(obstacle_dist, rho_o, r.r_obstacle, config.rho_o, r.obstacle_collision_cost),
         "reward_smooth": smooth_term(vel_before, vel_after, config.smooth_min_speed),
         "reward_consensus": consensus_term(vel_after, other_mask),
         "reward_wall": wall_term(wall_impact),
