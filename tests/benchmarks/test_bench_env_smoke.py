@@ -71,9 +71,10 @@ def _load_state(sim, state) -> None:
 def test_plain_reference_matches_flocking_env_step(scenario: str, layout: str) -> None:
     """From FlockingEnv's own state, one plain step gives FlockingEnv's observation, terms, reward and state."""
     num_envs = 32
-    # non-zero weights of our terms and a cohesion cap, so that the reward check covers every term
-    env = FlockingEnv(num_envs=num_envs, scenario=scenario, seed=0, reward=RewardConfig(w_consensus=0.5, w_wall=0.7, cohesion_cap=0.05,
-                                                   collision_cost=0.05, obstacle_collision_cost=0.05))
+    # our terms switched on (weights, cap, collision costs), so that the reward check covers every term
+    env = FlockingEnv(num_envs=num_envs, scenario=scenario, seed=0, reward=RewardConfig(
+        w_consensus=0.5, w_wall=0.7, cohesion_cap=0.05, collision_cost=0.05, obstacle_collision_cost=0.05
+    ))
     sim = getattr(_plain_module(), layout)(num_envs, env.config, seed=1)
     gen = torch.Generator().manual_seed(0)
     td = env.reset()

@@ -220,6 +220,28 @@ def test_cohesion_cap_must_be_positive(cap):
         FlockingConfig(reward=RewardConfig(cohesion_cap=cap)).validate()
 
 
+def test_collision_cost_applies_inside_the_bare_safety_distance_only():
+    reward = RewardConfig(separation_margin=0.025, collision_cost=0.5, r_avoid=0.0)
+    config = FlockingConfig(scenario="free", n_robots=2, reward=reward)
+    env = FlockingEnv(num_envs=1, config=config, seed=0)
+    env.reset()
+    for gap, expected in [(0.11, 0.11 - 0.125), (0.09, 0.09 - 0.125 - 0.5)]:  # outside / inside rho_n = 0.1
+        env.set_state(robot_pos=torch.tensor([[[0.0, 0.0], [gap, 0.0]]]), robot_vel=torch.zeros(1, 2, 2))
+        out = step_with(env, torch.zeros(1, 2, 2))
+        torch.testing.assert_close(out["agents", "info", "reward_separation"], torch.full((1, 2, 1), expected))
+
+
+def test_obstacle_collision_cost_applies_inside_the_bare_rho_o_only():
+    reward = RewardConfig(obstacle_margin=0.0, obstacle_collision_cost=0.3, r_obstacle=0.0)
+    env = FlockingEnv(num_envs=1, config=FlockingConfig(scenario="static", n_robots=1, n_obstacles=1, reward=reward))
+    env.reset()
+    for gap, expected in [(0.2, 0.0), (0.08, 0.08 - 0.1 - 0.3)]:
+        env.set_state(robot_pos=torch.tensor([[[0.0, 0.0]]]), robot_vel=torch.zeros(1, 1, 2),
+                      obstacle_pos=torch.tensor([[[gap, 0.0]]]))
+        out = step_with(env, torch.zeros(1, 1, 2))
+        assert out["agents", "info", "reward_obstacle"].item() == pytest.approx(expected, abs=1e-6)
+
+
 def test_wall_term_is_minus_the_speed_the_wall_removed():
     config = FlockingConfig(scenario="free", n_robots=1, dt=0.1)
     env = FlockingEnv(num_envs=1, config=config, seed=0)
