@@ -3,8 +3,9 @@
 Usage::
 
     python -m flock_torchrl.trainers.export RUN/checkpoints/last.pt flock_torchrl/pretrained/static_per_maddpg.pt
-    # several candidates (checkpoints, or run directories: their best.pt, else last.pt): the one with the
-    # highest mean return on validation episodes is shipped
+    # several candidates (checkpoints, or run directories: their best.pt, else last.pt; with
+    # --every-checkpoint all that they kept): the one with the highest mean return on validation episodes
+    # is shipped
     python -m flock_torchrl.trainers.export runs/sweep/per_maddpg_static_seed* \\
         flock_torchrl/pretrained/static_per_maddpg.pt --episodes 300 --seed 2024
 
@@ -37,22 +38,33 @@ def export_policy(source: str | Path, destination: str | Path) -> Path:
     return path
 
 
-def candidate_checkpoint(source: str | Path) -> Path:
-    """A checkpoint path as given, or a run directory's ``checkpoints/best.pt`` (else ``last.pt``)."""
+def candidate_checkpoints(source: str | Path, every_checkpoint: bool = False) -> list[Path]:
+    """A checkpoint path as given, or a run directory's ``checkpoints/best.pt`` (else ``last.pt``).
+
+    With ``every_checkpoint``, a run directory gives every ``*.pt`` under its ``checkpoints/`` instead.
+    """
     source = Path(source)
-    if source.is_dir():
-        best = source / "checkpoints" / "best.pt"
-        return best if best.is_file() else source / "checkpoints" / "last.pt"
-    return source
+    if not source.is_dir():
+        return [source]
+    folder = source / "checkpoints"
+    if every_checkpoint:
+        found = sorted(folder.glob("*.pt"))
+        if not found:
+            raise FileNotFoundError(f"no checkpoints under {folder}")
+        return found
+    best = folder / "best.pt"
+    return [best if best.is_file() else folder / "last.pt"]
 
 
-def select_policy(sources: list[str | Path], episodes: int, seed: int) -> tuple[Path, dict[Path, float]]:
+def select_policy(
+    sources: list[str | Path], episodes: int, seed: int, every_checkpoint: bool = False
+) -> tuple[Path, dict[Path, float]]:
     """The candidate with the highest mean return on ``episodes`` episodes of env seed ``seed``, and every
     candidate's return."""
     from flock_torchrl.evaluate import evaluate_checkpoint
 
     returns = {}
-    for path in map(candidate_checkpoint, sources):
+    for path in (p for source in sources for p in candidate_checkpoints(source, every_checkpoint)):
         returns[path] = evaluate_checkpoint(path, episodes, seed)["episode_return"]
         logger.info("%s: validation return %.2f", path, returns[path])
     return max(returns, key=returns.get), returns
@@ -64,11 +76,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("destination", type=Path)
     parser.add_argument("--episodes", type=int, default=300, help="validation episodes (several sources only)")
     parser.add_argument("--seed", type=int, default=2024, help="validation env seed (several sources only)")
+    parser.add_argument("--every-checkpoint", action="store_true",
+                        help="a run directory offers every checkpoint it kept, not only best.pt")
     args = parser.parse_args(argv)
-    if len(args.sources) == 1:
-        chosen = candidate_checkpoint(args.sources[0])
+    candidates = [p for source in args.sources for p in candidate_checkpoints(source, args.every_checkpoint)]
+    if len(candidates) == 1:
+        chosen = candidates[0]
     else:
-        chosen, returns = select_policy(args.sources, args.episodes, args.seed)
+        chosen, returns = select_policy(args.sources, args.episodes, args.seed, args.every_checkpoint)
         for path, value in returns.items():
             print(f"{'*' if path == chosen else ' '} {value:9.2f}  {path}")
     path = export_policy(chosen, args.destination)

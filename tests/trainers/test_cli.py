@@ -156,3 +156,9 @@ def test_export_ships_the_candidate_with_the_best_validation_return(tmp_path):
     out = run_cli("flock_torchrl.evaluate", f"checkpoint={shipped}", "eval.episodes=8", "eval.num_envs=8",
                   "eval.gif=false", f"eval.output_dir={tmp_path / 'eval'}")
     assert json.loads(out.stdout.strip().splitlines()[-1])["episodes"] == 8
+    # a run directory offers only its best.pt, or with --every-checkpoint all that it kept
+    proc = run_cli("flock_torchrl.trainers.export", str(run_dir), "--every-checkpoint", str(shipped), "--episodes", "8")
+    offered = {line.split()[-1] for line in proc.stdout.splitlines() if line.startswith(("*", " "))}
+    assert offered == {str(p) for p in (run_dir / "checkpoints").glob("*.pt")} and len(offered) >= 3
+    proc = run_cli("flock_torchrl.trainers.export", str(run_dir), str(shipped))
+    assert f"from {run_dir / 'checkpoints' / 'best.pt'}" in proc.stdout
