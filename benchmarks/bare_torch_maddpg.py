@@ -25,7 +25,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from plain_torch_flocking import PlainTorchFlockingEnvLast
+from plain_torch_flocking import TERMS, PlainTorchFlockingEnvLast
 
 FIELDS = ("obs", "act", "next_obs", "rew", "term", "trunc", "done")
 
@@ -206,7 +206,7 @@ class BareMADDPGTrainer:
         self.sources = [*self.actors.parameters(), *self.critics.parameters()]
         self.targets = [*self.target_actors.parameters(), *self.target_critics.parameters()]
         self.counters = Counters(updates_due_at=cfg.learning_starts)
-        self.episode_sums = torch.zeros(cfg.num_envs, 6, device=cfg.device)  # return and 5 reward terms, as logged
+        self.episode_sums = torch.zeros(cfg.num_envs, 1 + len(TERMS), device=cfg.device)  # return and the terms
 
     def act(self, obs: torch.Tensor, actors: nn.ModuleList) -> tuple[torch.Tensor, torch.Tensor]:
         """Actions ``max_force * tanh(param)`` of every agent and their pre-activations, ``[B, N, 2]``."""
