@@ -31,11 +31,12 @@ reward:
   # (connectivity 0.87-0.93). The margins below make each penalty start before the violation that is counted.
   w_goal: 1.0          # R^g in [-2.8, r_goal] per step: the main signal
   w_separation: 20.0   # slope 20 per metre inside rho_n + margin: a 0.01 m intrusion costs 0.2 per step
-  w_cohesion: 2.0      # (d - rho_c + margin) grows with the gap; 5 and more slowed learning to reach the target
+  w_cohesion: 10.0     # with cohesion_cap below: up to 0.5 per pair and step. Uncapped, 4 and more slowed reaching
   w_obstacle: 20.0     # as for separation
   w_smooth: 0.05       # R^p is up to pi per step; small so that braking at the target is not punished
-  w_consensus: 0.0     # R^v = -sum_j |v_i - v_j| (ours, not in the paper; 0 = the paper's eq. (12))
-  w_wall: 0.0          # R^w = -(speed the wall took away this step) (ours, not in the paper)
+  w_consensus: 0.2     # (ours) R^v = -sum_j |v_i - v_j|, Olfati-Saber's velocity matching; 0 = the paper's eq. (12)
+  w_wall: 2.0          # (ours) R^w = -(speed the wall took away this step); without it the policies brake on the
+                       # walls at full speed next to corner targets and pile up there (docs/reward_design.md)
   r_goal: 1.0          # bonus per step inside rho_g; a jump from -0.125 to +1 marks arrival clearly
   # The paper's r_avoid / r_comm / r_obstacle are positive constants paid per safe pair on every step.
   # Multiplied by the weights above they add a constant offset per step (e.g. 0.05 x 10 x 7 pairs = 3.5 with
@@ -50,6 +51,9 @@ reward:
   cohesion_margin: 0.02      # robots aim for <= 0.18 apart, so drift does not break the 0.2 chain
   obstacle_margin: 0.025     # as for separation; 0.05 squeezed the free space near targets with an obstacle
                              # close by, and robots then sat inside each other's rho_n (docs/reward_design.md)
-  collision_cost: 0.0        # (ours) extra R^s cost of a pair inside the bare rho_n (what CCBRR counts)
-  obstacle_collision_cost: 0.0   # (ours) the same for R^o and the bare rho_o (CCBRO)
-  cohesion_cap: null         # (ours) bound on one pair's R^c penalty, in metres of excess; null = eq. (15)
+  collision_cost: 0.05       # (ours) extra R^s cost of a pair inside the bare rho_n (what CCBRR counts): x w_separation
+                             # = 1 per pair-step, about the goal bonus that a shallow collision otherwise buys
+  obstacle_collision_cost: 0.05  # (ours) the same for R^o and the bare rho_o (CCBRO)
+  cohesion_cap: 0.05         # (ours) bound on one pair's R^c penalty, in metres of excess (null = eq. 15): a scattered
+                             # flock early in training costs at most 0.5 per pair, so w_cohesion 10 holds the chain
+                             # without drowning the goal signal

@@ -29,11 +29,11 @@ class RewardConfig:
 
     w_goal: float = 1.0
     w_separation: float = 20.0
-    w_cohesion: float = 2.0
+    w_cohesion: float = 10.0
     w_obstacle: float = 20.0
     w_smooth: float = 0.05
-    w_consensus: float = 0.0
-    w_wall: float = 0.0
+    w_consensus: float = 0.2
+    w_wall: float = 2.0
     r_goal: float = 1.0
     r_avoid: float = 0.001
     r_comm: float = 0.01
@@ -41,9 +41,9 @@ class RewardConfig:
     separation_margin: float = 0.025
     cohesion_margin: float = 0.02
     obstacle_margin: float = 0.025
-    collision_cost: float = 0.0
-    obstacle_collision_cost: float = 0.0
-    cohesion_cap: float | None = None
+    collision_cost: float = 0.05
+    obstacle_collision_cost: float = 0.05
+    cohesion_cap: float | None = 0.05
 
     def validate(self) -> None:
         if self.cohesion_cap is not None and not (math.isfinite(self.cohesion_cap) and self.cohesion_cap > 0):

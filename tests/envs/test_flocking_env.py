@@ -93,7 +93,9 @@ def test_static_obstacles_do_not_move():
     assert torch.equal(td["next", "state", "obstacle_pos"][:, -1], td["state", "obstacle_pos"][:, 0])
 
 
-PAPER_MARGINS = {"separation_margin": 0.0, "cohesion_margin": 0.0, "obstacle_margin": 0.0}
+# the paper's eq. (14)-(16): no margins, no collision costs, no cap
+PAPER_MARGINS = {"separation_margin": 0.0, "cohesion_margin": 0.0, "obstacle_margin": 0.0, "collision_cost": 0.0,
+                 "obstacle_collision_cost": 0.0, "cohesion_cap": None}
 
 
 def _two_robot_env(**reward):
