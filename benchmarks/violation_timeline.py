@@ -1,9 +1,15 @@
-"""When in an episode the safety violations happen: collisions and broken chains per step, for several policies.
+"""When in an episode the safety violations happen: collisions, obstacle contacts, broken chains and wall impacts
+per step, for several policies.
 
 For each ``LABEL=CHECKPOINT`` (a path or ``pretrained:<name>``) and the Olfati-Saber controller, flies the same
-fresh episodes (``flock-eval``'s evaluation loop) and counts, at every step ``t``, the robot pairs closer than
-ρ_n (summed over episodes, divided by the number of episodes: CCBRR is the sum of this curve) and the fraction
-of episodes whose communication graph is disconnected. Writes a two-panel figure and the curves as JSON.
+fresh episodes (``flock-eval``'s evaluation loop) and computes, at every step ``t``, averaged over the episodes:
+
+* the robot pairs closer than ρ_n (CCBRR is the sum of this curve);
+* the robot-obstacle pairs closer than ρ_o (CCBRO is the sum of this curve);
+* the fraction of episodes whose communication graph is disconnected;
+* the speed the arena walls took from the robots (mean over robots): braking on a wall shows up here.
+
+Writes a four-panel figure and the curves as JSON.
 
 Usage::
 
@@ -29,14 +35,18 @@ from flock_torchrl.trainers.checkpoint import load_checkpoint
 
 
 def timeline(policy, env) -> dict[str, list[float]]:
-    """Per-step mean collisions per episode and fraction of disconnected episodes."""
+    """Per-step means over the episodes of the four quantities in the module docstring."""
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         rollout = env.rollout(env.config.max_steps, policy, break_when_any_done=False)
     pos = rollout["next", "state", "robot_pos"]  # [B, T, N, 2]
+    obstacles = rollout["next", "state", "obstacle_pos"]  # [B, T, M, 2]
     dist = pairwise_distances(pos, pos)
     collisions = (dist[..., upper_pairs(pos.shape[-2])] < env.config.rho_n).sum(-1).float().mean(0)
+    contacts = (pairwise_distances(pos, obstacles) < env.config.rho_o).flatten(-2).sum(-1).float().mean(0)
     disconnected = (~is_connected(dist <= env.config.rho_c)).float().mean(0)
-    return {"collisions": collisions.tolist(), "disconnected": disconnected.tolist()}
+    wall_impact = -rollout["next", "agents", "info", "reward_wall"].squeeze(-1).mean((0, 2))
+    return {"collisions": collisions.tolist(), "obstacle_contacts": contacts.tolist(),
+            "disconnected": disconnected.tolist(), "wall_impact": wall_impact.tolist()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -63,7 +73,9 @@ def main(argv: list[str] | None = None) -> int:
     args.out.with_suffix(".json").write_text(json.dumps(
         {"episodes": args.episodes, "seed": args.seed, "policies": args.policies, "curves": curves}, indent=1))
     for label, c in curves.items():
-        print(f"{label:>14}: CCBRR {sum(c['collisions']):6.2f}  connectivity {1 - sum(c['disconnected']) / len(c['disconnected']):.3f}")
+        connectivity = 1 - sum(c["disconnected"]) / len(c["disconnected"])
+        print(f"{label:>14}: CCBRR {sum(c['collisions']):6.2f}  CCBRO {sum(c['obstacle_contacts']):5.2f}  "
+              f"connectivity {connectivity:.3f}  wall impact {sum(c['wall_impact']):5.2f} m/s")
     return 0
 
 
@@ -73,16 +85,21 @@ def plot(curves: dict[str, dict[str, list[float]]], out: Path, scenario: str) ->
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
-    for label, c in curves.items():
-        steps = range(1, len(c["collisions"]) + 1)
-        top.plot(steps, c["collisions"], label=f"{label} (CCBRR {sum(c['collisions']):.1f})")
-        bottom.plot(steps, c["disconnected"], label=label)
-    top.set_ylabel("pairs closer than ρ_n\nper episode")
-    top.set_title(f"When the violations happen ({scenario})")
-    top.legend(fontsize=8)
-    bottom.set_ylabel("fraction of episodes\ndisconnected")
-    bottom.set_xlabel("step")
+    fig, axes = plt.subplots(4, 1, figsize=(7, 9), sharex=True)
+    panels = (
+        ("collisions", "pairs closer than ρ_n\nper episode", "CCBRR"),
+        ("obstacle_contacts", "robot-obstacle pairs\ncloser than ρ_o", "CCBRO"),
+        ("disconnected", "fraction of episodes\ndisconnected", None),
+        ("wall_impact", "speed stopped by\nthe walls (m/s)", None),
+    )
+    for ax, (key, ylabel, total) in zip(axes, panels):
+        for label, c in curves.items():
+            steps = range(1, len(c[key]) + 1)
+            ax.plot(steps, c[key], label=f"{label} ({total} {sum(c[key]):.2f})" if total else label)
+        ax.set_ylabel(ylabel)
+        ax.legend(fontsize=7)
+    axes[0].set_title(f"When the violations happen ({scenario})")
+    axes[-1].set_xlabel("step")
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=100)
