@@ -25,37 +25,22 @@ import sys
 from pathlib import Path
 
 import torch
-from omegaconf import OmegaConf
 
-from flock_torchrl.evaluate import baseline_policy, evaluate, evaluate_checkpoint, resolve_checkpoint
-from flock_torchrl.trainers.builders import make_env
+from flock_torchrl.evaluate import evaluate_baseline_for, evaluate_checkpoint, resolve_checkpoint
+from flock_torchrl.metrics import QualityBar
 from flock_torchrl.trainers.checkpoint import load_checkpoint
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results" / "quality_bar.json"
-MIN_SUCCESS = {"free": 0.95, "static": 0.90, "dynamic": 0.85}
-MAX_CCBRR = 0.5
-MIN_CONNECTIVITY = 0.95
-
-
-def criteria(learned: dict, reference: dict, scenario: str) -> dict[str, bool]:
-    """Which parts of the bar ``learned`` meets; ``reference`` is Olfati-Saber on the same episodes."""
-    return {
-        "success": learned["success"] >= MIN_SUCCESS[scenario],
-        "ccbrr": learned["ccbrr"] <= MAX_CCBRR,
-        "ccbro": learned["ccbro"] <= reference["ccbro"],
-        "connectivity": learned["connectivity"] >= MIN_CONNECTIVITY,
-    }
+BAR = QualityBar()
+MIN_SUCCESS = BAR.min_success
 
 
 def check_scenario(scenario: str, checkpoint: str, episodes: int, seed: int) -> dict:
     payload = load_checkpoint(resolve_checkpoint(checkpoint))
-    env_cfg = OmegaConf.create(payload["config"]["env"])
-    eval_cfg = OmegaConf.create({"episodes": episodes, "num_envs": episodes, "seed": seed})
     learned = evaluate_checkpoint(checkpoint, episodes, seed)
-    probe = make_env(env_cfg, num_envs=1, seed=seed, device="cpu")
-    reference, _, _ = evaluate(baseline_policy("olfati_saber", probe, seed), env_cfg, eval_cfg, "cpu")
-    passed = criteria(learned, reference, scenario)
+    reference = evaluate_baseline_for(checkpoint, "olfati_saber", episodes, seed)
+    passed = BAR.criteria(learned, reference, scenario)
     return {"checkpoint": checkpoint, "trained_episodes": payload["counters"]["episodes"],
             "learned": learned, "olfati_saber": reference, "passed": passed, "all_passed": all(passed.values())}
 

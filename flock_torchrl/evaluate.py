@@ -100,6 +100,16 @@ def evaluate_checkpoint(path: str | Path, episodes: int, seed: int, device: str 
     return evaluate(policy, env_cfg, eval_cfg, device)[0]
 
 
+def evaluate_baseline_for(path: str | Path, name: str, episodes: int, seed: int, device: str = "cpu") -> dict[str, float]:
+    """Mean metrics of baseline ``name`` (e.g. ``"olfati_saber"``) on the episodes that
+    :func:`evaluate_checkpoint` flies for the same ``path``, ``episodes`` and ``seed``."""
+    payload = load_checkpoint(resolve_checkpoint(str(path)), map_location=device)
+    env_cfg = OmegaConf.create(payload["config"]["env"])
+    probe = make_env(env_cfg, num_envs=1, seed=seed, device=device)
+    eval_cfg = OmegaConf.create({"episodes": episodes, "num_envs": episodes, "seed": seed})
+    return evaluate(baseline_policy(name, probe, seed), env_cfg, eval_cfg, device)[0]
+
+
 def _env_overridden() -> bool:
     return any(o.split("=")[0].lstrip("+~").startswith("env") for o in HydraConfig.get().overrides.task)
 

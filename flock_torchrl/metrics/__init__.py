@@ -1,5 +1,6 @@
 """The paper's evaluation indices (§V.B): CCBRR, CCBRO, MDBRT, MDBRR, plus success, connectivity, return."""
 from flock_torchrl.metrics.episode import METRIC_KEYS, episode_metrics
 from flock_torchrl.metrics.graph import is_connected, pairwise_distances
+from flock_torchrl.metrics.quality_bar import QualityBar
 
-__all__ = ["episode_metrics", "METRIC_KEYS", "is_connected", "pairwise_distances"]
+__all__ = ["episode_metrics", "METRIC_KEYS", "is_connected", "pairwise_distances", "QualityBar"]

@@ -5,7 +5,7 @@ Usage::
     python -m flock_torchrl.trainers.export RUN/checkpoints/last.pt flock_torchrl/pretrained/static_per_maddpg.pt
     # several candidates (checkpoints, or run directories: their best.pt, else last.pt; with
     # --every-checkpoint all that they kept): the one with the highest mean return on validation episodes
-    # is shipped
+    # is shipped; with --select bar, the one that meets the most quality-bar criteria there, then by return
     python -m flock_torchrl.trainers.export runs/sweep/per_maddpg_static_seed* \\
         flock_torchrl/pretrained/static_per_maddpg.pt --episodes 300 --seed 2024
 
@@ -24,6 +24,7 @@ from flock_torchrl.trainers.checkpoint import load_checkpoint, save_checkpoint
 
 logger = logging.getLogger(__name__)
 KEPT = ("config", "counters", "loss")
+SELECTIONS = ("return", "bar")
 
 
 def export_policy(source: str | Path, destination: str | Path) -> Path:
@@ -57,17 +58,33 @@ def candidate_checkpoints(source: str | Path, every_checkpoint: bool = False) ->
 
 
 def select_policy(
-    sources: list[str | Path], episodes: int, seed: int, every_checkpoint: bool = False
-) -> tuple[Path, dict[Path, float]]:
-    """The candidate with the highest mean return on ``episodes`` episodes of env seed ``seed``, and every
-    candidate's return."""
-    from flock_torchrl.evaluate import evaluate_checkpoint
+    sources: list[str | Path], episodes: int, seed: int, every_checkpoint: bool = False, select: str = "return"
+) -> tuple[Path, dict[Path, tuple[int, float]]]:
+    """The best candidate on ``episodes`` episodes of env seed ``seed``, and every candidate's score.
 
-    returns = {}
+    A score is ``(criteria met, mean return)``, compared in that order. With ``select="return"`` the first part
+    is always 0, so the return alone decides. With ``select="bar"`` it counts the criteria of
+    :class:`~flock_torchrl.metrics.QualityBar` that the candidate meets on these episodes, against Olfati-Saber
+    on the same episodes.
+    """
+    from flock_torchrl.evaluate import evaluate_baseline_for, evaluate_checkpoint
+    from flock_torchrl.metrics import QualityBar
+
+    if select not in SELECTIONS:
+        raise ValueError(f"select must be one of {SELECTIONS}, got {select!r}")
+    bar, references = QualityBar(), {}
+    scores = {}
     for path in (p for source in sources for p in candidate_checkpoints(source, every_checkpoint)):
-        returns[path] = evaluate_checkpoint(path, episodes, seed)["episode_return"]
-        logger.info("%s: validation return %.2f", path, returns[path])
-    return max(returns, key=returns.get), returns
+        metrics = evaluate_checkpoint(path, episodes, seed)
+        met = 0
+        if select == "bar":
+            scenario = load_checkpoint(path)["config"]["env"]["scenario"]
+            if scenario not in references:
+                references[scenario] = evaluate_baseline_for(path, "olfati_saber", episodes, seed)
+            met = sum(bar.criteria(metrics, references[scenario], scenario).values())
+        scores[path] = (met, metrics["episode_return"])
+        logger.info("%s: %d criteria met, validation return %.2f", path, *scores[path])
+    return max(scores, key=scores.get), scores
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -78,14 +95,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=2024, help="validation env seed (several sources only)")
     parser.add_argument("--every-checkpoint", action="store_true",
                         help="a run directory offers every checkpoint it kept, not only best.pt")
-    args = parser.parse_args(argv)
+    parser.add_argument("--select", choices=SELECTIONS, default="return",
+                        help="return: highest validation return; bar: most quality-bar criteria met on the "
+                             "validation episodes, then the highest return")
+    args = parser.parse_intermixed_args(argv)  # flags may sit between the sources and the destination
     candidates = [p for source in args.sources for p in candidate_checkpoints(source, args.every_checkpoint)]
     if len(candidates) == 1:
         chosen = candidates[0]
     else:
-        chosen, returns = select_policy(args.sources, args.episodes, args.seed, args.every_checkpoint)
-        for path, value in returns.items():
-            print(f"{'*' if path == chosen else ' '} {value:9.2f}  {path}")
+        chosen, scores = select_policy(args.sources, args.episodes, args.seed, args.every_checkpoint, args.select)
+        for path, (met, value) in scores.items():
+            criteria = f"{met}/4 " if args.select == "bar" else ""
+            print(f"{'*' if path == chosen else ' '} {criteria}{value:9.2f}  {path}")
     path = export_policy(chosen, args.destination)
     print(f"wrote {path} from {chosen} ({path.stat().st_size / 1024:.0f} KiB)")
 

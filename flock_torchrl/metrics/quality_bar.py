@@ -1,0 +1,44 @@
+"""Issue 5's quality bar: which of its four criteria a policy's evaluation metrics meet.
+
+The bar, for the shipped PER-MADDPG policies: success ≥ 0.95 (free), ≥ 0.90 (static), ≥ 0.85 (dynamic);
+CCBRR ≤ 0.5 pair-steps per episode; CCBRO no higher than the Olfati-Saber controller's on the same episodes;
+connectivity ≥ 0.95. ``benchmarks/quality_bar.py`` checks it on the test episodes, and
+``flock_torchrl.trainers.export --select bar`` uses it to choose among checkpoints on validation episodes.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping
+
+__all__ = ["QualityBar"]
+
+
+def _issue_min_success() -> dict[str, float]:
+    return {"free": 0.95, "static": 0.90, "dynamic": 0.85}
+
+
+@dataclass(frozen=True)
+class QualityBar:
+    """Thresholds of the bar; the defaults are issue 5's.
+
+    Examples:
+        >>> bar = QualityBar()
+        >>> learned = {"success": 0.97, "ccbrr": 0.2, "ccbro": 1.5, "connectivity": 0.99}
+        >>> bar.criteria(learned, {"ccbro": 1.0}, "static")
+        {'success': True, 'ccbrr': True, 'ccbro': False, 'connectivity': True}
+    """
+
+    min_success: Mapping[str, float] = field(default_factory=_issue_min_success)
+    max_ccbrr: float = 0.5
+    min_connectivity: float = 0.95
+
+    def criteria(self, learned: Mapping[str, float], reference: Mapping[str, float], scenario: str) -> dict[str, bool]:
+        """Which criteria ``learned`` meets; ``reference`` is Olfati-Saber's metrics on the same episodes."""
+        if scenario not in self.min_success:
+            raise ValueError(f"no success threshold for scenario {scenario!r}; known: {sorted(self.min_success)}")
+        return {
+            "success": learned["success"] >= self.min_success[scenario],
+            "ccbrr": learned["ccbrr"] <= self.max_ccbrr,
+            "ccbro": learned["ccbro"] <= reference["ccbro"],
+            "connectivity": learned["connectivity"] >= self.min_connectivity,
+        }
