@@ -1,4 +1,4 @@
-# training config of free_per_maddpg.pt; trained for 16000 episodes
+# training config of free_per_maddpg.pt; trained for 18000 episodes
 seed: 1
 device: cpu
 resume: null
