@@ -1,5 +1,5 @@
-# training config of dynamic_per_maddpg.pt; trained for 32000 episodes
-seed: 0
+# training config of dynamic_per_maddpg.pt; trained for 18000 episodes
+seed: 2
 device: cpu
 resume: null
 checkpoint: null
@@ -38,9 +38,11 @@ env:
   reward:
     w_goal: 1.0
     w_separation: 20.0
-    w_cohesion: 2.0
+    w_cohesion: 10.0
     w_obstacle: 20.0
     w_smooth: 0.05
+    w_consensus: 0.2
+    w_wall: 2.0
     r_goal: 1.0
     r_avoid: 0.001
     r_comm: 0.01
@@ -48,6 +50,9 @@ env:
     separation_margin: 0.025
     cohesion_margin: 0.02
     obstacle_margin: 0.025
+    collision_cost: 0.05
+    obstacle_collision_cost: 0.05
+    cohesion_cap: 0.05
 algorithm:
   name: per_maddpg
   gamma: 0.95
@@ -94,12 +99,12 @@ replay:
 logger:
   backend: tensorboard
 train:
-  episodes: 60000
-  eval_every: 2000
+  episodes: 20000
+  eval_every: 1000
   eval_episodes: 100
   eval_seed: 1000
-  checkpoint_every: 5000
-  keep_checkpoints: 3
+  checkpoint_every: 2000
+  keep_checkpoints: 10
   save_buffer: false
   save_best: true
   figure_every: 10000
