@@ -20,7 +20,7 @@ SCENARIOS: dict[str, tuple[int, bool]] = {
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """Weights ω and constants r of eq. (12)-(17).
+    """Weights ω and constants r of eq. (12)-(17), and our additions (R^v, R^w, margins, collision costs, cap).
 
     The paper gives none of these values; the defaults live in ``conf/env/*.yaml``
     with the reasons for them. The values here are the same defaults so that the
@@ -56,8 +56,10 @@ class RewardConfig:
                 raise ValueError(f"reward.{f.name} must be finite, got {value!r}")
             if f.name.startswith("w_") and value < 0:
                 raise ValueError(f"reward.{f.name} must be >= 0 (the paper's weights are positive), got {value!r}")
-            if (f.name.endswith("_margin") or f.name.endswith("_cost")) and value < 0:
+            if f.name.endswith("_margin") and value < 0:
                 raise ValueError(f"reward.{f.name} must be >= 0 (it widens a safety distance), got {value!r}")
+            if f.name.endswith("_cost") and value < 0:
+                raise ValueError(f"reward.{f.name} must be >= 0 (it is a cost, taken off the reward), got {value!r}")
 
 
 @dataclass(frozen=True)

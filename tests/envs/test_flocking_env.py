@@ -216,6 +216,12 @@ def test_cohesion_cap_bounds_the_penalty_of_one_pair():
     torch.testing.assert_close(out["agents", "info", "reward_cohesion"], torch.full((1, 2, 1), -0.05))
 
 
+@pytest.mark.parametrize("key", ["collision_cost", "obstacle_collision_cost"])
+def test_negative_collision_cost_is_named(key):
+    with pytest.raises(ValueError, match=f"reward.{key} must be >= 0"):
+        FlockingConfig(reward=RewardConfig(**{key: -0.1})).validate()
+
+
 @pytest.mark.parametrize("cap", [0.0, -1.0, float("nan")])
 def test_cohesion_cap_must_be_positive(cap):
     with pytest.raises(ValueError, match="cohesion_cap"):
