@@ -90,23 +90,26 @@ def evaluate(policy: TensorDictModuleBase, env_cfg: DictConfig, eval_cfg: DictCo
     return metrics, first, env
 
 
+def _checkpoint_episodes(path: str | Path, episodes: int, seed: int, device: str):
+    """The payload of ``path`` and the env / eval configs of ``episodes`` fresh episodes of seed ``seed`` in the
+    env it was trained in, with a one-env probe of that env (to build a policy against its specs)."""
+    payload = load_checkpoint(resolve_checkpoint(str(path)), map_location=device)
+    env_cfg = OmegaConf.create(payload["config"]["env"])
+    eval_cfg = OmegaConf.create({"episodes": episodes, "num_envs": episodes, "seed": seed})
+    return payload, env_cfg, eval_cfg, make_env(env_cfg, num_envs=1, seed=seed, device=device)
+
+
 def evaluate_checkpoint(path: str | Path, episodes: int, seed: int, device: str = "cpu") -> dict[str, float]:
     """Mean metrics of a checkpoint's deterministic policy on ``episodes`` fresh episodes of env seed ``seed``,
     in the env it was trained in."""
-    payload = load_checkpoint(resolve_checkpoint(str(path)), map_location=device)
-    env_cfg = OmegaConf.create(payload["config"]["env"])
-    policy = load_policy(payload, make_env(env_cfg, num_envs=1, seed=seed, device=device))
-    eval_cfg = OmegaConf.create({"episodes": episodes, "num_envs": episodes, "seed": seed})
-    return evaluate(policy, env_cfg, eval_cfg, device)[0]
+    payload, env_cfg, eval_cfg, probe = _checkpoint_episodes(path, episodes, seed, device)
+    return evaluate(load_policy(payload, probe), env_cfg, eval_cfg, device)[0]
 
 
 def evaluate_baseline_for(path: str | Path, name: str, episodes: int, seed: int, device: str = "cpu") -> dict[str, float]:
     """Mean metrics of baseline ``name`` (e.g. ``"olfati_saber"``) on the episodes that
     :func:`evaluate_checkpoint` flies for the same ``path``, ``episodes`` and ``seed``."""
-    payload = load_checkpoint(resolve_checkpoint(str(path)), map_location=device)
-    env_cfg = OmegaConf.create(payload["config"]["env"])
-    probe = make_env(env_cfg, num_envs=1, seed=seed, device=device)
-    eval_cfg = OmegaConf.create({"episodes": episodes, "num_envs": episodes, "seed": seed})
+    _, env_cfg, eval_cfg, probe = _checkpoint_episodes(path, episodes, seed, device)
     return evaluate(baseline_policy(name, probe, seed), env_cfg, eval_cfg, device)[0]
 
 

@@ -29,6 +29,17 @@ def goal_term(dist_to_target: torch.Tensor, rho_g: float, r_goal: float) -> torc
     return torch.where(dist_to_target <= rho_g, r_goal, -dist_to_target)
 
 
+def _safety_per_pair(
+    dist: torch.Tensor, threshold: float, r_safe: float, collision_distance: float, collision_cost: float
+) -> torch.Tensor:
+    """Eq. (14)/(16) per pair: ``r_safe`` if ``d ≥ threshold`` else ``-(threshold - d)``, minus ``collision_cost``
+    where ``d < collision_distance``."""
+    per_pair = torch.where(dist >= threshold, r_safe, dist - threshold)
+    if collision_cost:
+        per_pair = per_pair - collision_cost * (dist < collision_distance).to(per_pair.dtype)
+    return per_pair
+
+
 def separation_term(
     robot_dist: torch.Tensor,
     other_mask: torch.Tensor,
@@ -43,10 +54,7 @@ def separation_term(
     ``collision_distance`` (the bare ρ_n that CCBRR counts). The linear penalty alone makes a shallow
     collision cheaper than the goal bonus of one more step inside the target disk.
     """
-    per_pair = torch.where(robot_dist >= rho_n, r_avoid, robot_dist - rho_n)
-    if collision_cost:
-        per_pair = per_pair - collision_cost * (robot_dist < collision_distance).to(per_pair.dtype)
-    return (per_pair * other_mask).sum(1)
+    return (_safety_per_pair(robot_dist, rho_n, r_avoid, collision_distance, collision_cost) * other_mask).sum(1)
 
 
 def cohesion_term(
@@ -76,10 +84,7 @@ def obstacle_term(
 
     ``collision_cost`` as in :func:`separation_term`, for pairs closer than the bare ρ_o (CCBRO).
     """
-    per_pair = torch.where(obstacle_dist >= rho_o, r_obstacle, obstacle_dist - rho_o)
-    if collision_cost:
-        per_pair = per_pair - collision_cost * (obstacle_dist < collision_distance).to(per_pair.dtype)
-    return per_pair.sum(1)
+    return _safety_per_pair(obstacle_dist, rho_o, r_obstacle, collision_distance, collision_cost).sum(1)
 
 
 def smooth_term(vel_before: torch.Tensor, vel_after: torch.Tensor, min_speed: float) -> torch.Tensor:

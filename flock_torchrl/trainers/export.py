@@ -58,9 +58,10 @@ def candidate_checkpoints(source: str | Path, every_checkpoint: bool = False) ->
 
 
 def select_policy(
-    sources: list[str | Path], episodes: int, seed: int, every_checkpoint: bool = False, select: str = "return"
+    candidates: list[Path], episodes: int, seed: int, select: str = "return"
 ) -> tuple[Path, dict[Path, tuple[int, float]]]:
-    """The best candidate on ``episodes`` episodes of env seed ``seed``, and every candidate's score.
+    """The best of the checkpoints ``candidates`` on ``episodes`` episodes of env seed ``seed``, and every
+    candidate's score.
 
     A score is ``(criteria met, mean return)``, compared in that order. With ``select="return"`` the first part
     is always 0, so the return alone decides. With ``select="bar"`` it counts the criteria of
@@ -74,7 +75,7 @@ def select_policy(
         raise ValueError(f"select must be one of {SELECTIONS}, got {select!r}")
     bar, references = QualityBar(), {}
     scores = {}
-    for path in (p for source in sources for p in candidate_checkpoints(source, every_checkpoint)):
+    for path in candidates:
         metrics = evaluate_checkpoint(path, episodes, seed)
         met = 0
         if select == "bar":
@@ -103,7 +104,7 @@ def main(argv: list[str] | None = None) -> None:
     if len(candidates) == 1:
         chosen = candidates[0]
     else:
-        chosen, scores = select_policy(args.sources, args.episodes, args.seed, args.every_checkpoint, args.select)
+        chosen, scores = select_policy(candidates, args.episodes, args.seed, args.select)
         for path, (met, value) in scores.items():
             criteria = f"{met}/4 " if args.select == "bar" else ""
             print(f"{'*' if path == chosen else ' '} {criteria}{value:9.2f}  {path}")
