@@ -25,7 +25,7 @@ from flock_torchrl.envs.config import FlockingConfig
 
 # Paper §V.A start positions for three robots (FlockingEnv uses the same).
 PAPER_START_N3 = ((-0.7, 0.7), (-0.7, 0.9), (-0.9, 0.7))
-TERMS = ("goal", "separation", "cohesion", "obstacle", "smooth", "consensus", "wall")
+TERMS = ("goal", "separation", "cohesion", "obstacle", "smooth", "consensus", "wall", "speed")
 
 
 @dataclass
@@ -165,7 +165,13 @@ class PlainTorchFlocking(_Episodes):
         sep = sep.masked_fill(~self.not_self, 0).sum(-1)
         excess = d_rr - rho_c if r.cohesion_cap is None else (d_rr - rho_c).clamp_max(r.cohesion_cap)
         coh = torch.where(d_rr <= rho_c, r.r_comm, -excess).masked_fill(~self.not_self, 0).sum(-1)
-        obst = torch.where(d_ro >= rho_o, r.r_obstacle, d_ro - rho_o) - r.obstacle_collision_cost * (d_ro < cfg.rho_o).float()
+        d_pen = d_ro
+        if r.obstacle_lookahead > 0:  # closest approach within the horizon at the current relative velocity
+            rel = geo["obs_rel_pos"]
+            u = self.obs_vel.unsqueeze(1) - self.vel.unsqueeze(2)  # [B, N, M, 2]
+            t_star = (-(rel * u).sum(-1) / (u * u).sum(-1).clamp_min(1e-12)).clamp(0.0, r.obstacle_lookahead)
+            d_pen = (rel + t_star.unsqueeze(-1) * u).norm(dim=-1)
+        obst = torch.where(d_pen >= rho_o, r.r_obstacle, d_pen - rho_o) - r.obstacle_collision_cost * (d_ro < cfg.rho_o).float()
         obst = obst.sum(-1)
         s0, s1 = vel_before.norm(dim=-1), self.vel.norm(dim=-1)
         moving = (s0 >= cfg.smooth_min_speed) & (s1 >= cfg.smooth_min_speed)
@@ -176,8 +182,9 @@ class PlainTorchFlocking(_Episodes):
         reward = (r.w_goal * goal + r.w_separation * sep + r.w_cohesion * coh + r.w_obstacle * obst
                   + r.w_smooth * smooth + r.w_consensus * consensus)
         wall = -(unconfined - vel).norm(dim=-1)
-        reward = reward + r.w_wall * wall
-        terms = dict(zip(TERMS, (t.unsqueeze(-1) for t in (goal, sep, coh, obst, smooth, consensus, wall))))
+        speed = -(s1 - r.speed_limit).clamp_min(0.0)
+        reward = reward + r.w_wall * wall + r.w_speed * speed
+        terms = dict(zip(TERMS, (t.unsqueeze(-1) for t in (goal, sep, coh, obst, smooth, consensus, wall, speed))))
         return self._output(geo, reward.unsqueeze(-1), terms, self.steps >= cfg.max_steps)
 
     def _geometry(self) -> dict[str, torch.Tensor]:
@@ -289,7 +296,13 @@ class PlainTorchFlockingEnvLast(_Episodes):
         sep = (sep * self.pair_mask).sum(1)
         excess = d_rr - rho_c if r.cohesion_cap is None else (d_rr - rho_c).clamp_max(r.cohesion_cap)
         coh = (torch.where(d_rr <= rho_c, r.r_comm, -excess) * self.pair_mask).sum(1)
-        obst = torch.where(d_ro >= rho_o, r.r_obstacle, d_ro - rho_o) - r.obstacle_collision_cost * (d_ro < cfg.rho_o).float()
+        d_pen = d_ro
+        if r.obstacle_lookahead > 0:
+            rel = geo["obs_rel_pos"]  # [N, M, 2, B]
+            u = self.obs_vel.unsqueeze(0) - self.vel.unsqueeze(1)
+            t_star = (-(rel * u).sum(-2) / (u * u).sum(-2).clamp_min(1e-12)).clamp(0.0, r.obstacle_lookahead)
+            d_pen = self._norm(rel + t_star.unsqueeze(-2) * u)
+        obst = torch.where(d_pen >= rho_o, r.r_obstacle, d_pen - rho_o) - r.obstacle_collision_cost * (d_ro < cfg.rho_o).float()
         obst = obst.sum(1)
         s0, s1 = self._norm(vel_before), self._norm(self.vel)
         moving = (s0 >= cfg.smooth_min_speed) & (s1 >= cfg.smooth_min_speed)
@@ -299,8 +312,9 @@ class PlainTorchFlockingEnvLast(_Episodes):
         reward = (r.w_goal * goal + r.w_separation * sep + r.w_cohesion * coh + r.w_obstacle * obst
                   + r.w_smooth * smooth + r.w_consensus * consensus)
         wall = -self._norm(unconfined - vel)
-        reward = reward + r.w_wall * wall
-        terms = dict(zip(TERMS, (t.T.unsqueeze(-1) for t in (goal, sep, coh, obst, smooth, consensus, wall))))
+        speed = -(s1 - r.speed_limit).clamp_min(0.0)
+        reward = reward + r.w_wall * wall + r.w_speed * speed
+        terms = dict(zip(TERMS, (t.T.unsqueeze(-1) for t in (goal, sep, coh, obst, smooth, consensus, wall, speed))))
         return self._output(geo, reward.T.unsqueeze(-1), terms, self.steps >= cfg.max_steps)
 
     def _geometry(self) -> dict[str, torch.Tensor]:

@@ -32,6 +32,9 @@ class RewardSchema:
     collision_cost: float = MISSING
     obstacle_collision_cost: float = MISSING
     cohesion_cap: Optional[float] = None
+    w_speed: float = MISSING
+    speed_limit: float = MISSING
+    obstacle_lookahead: float = MISSING
 
 
 @dataclass

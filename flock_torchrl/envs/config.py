@@ -20,7 +20,8 @@ SCENARIOS: dict[str, tuple[int, bool]] = {
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """Weights ω and constants r of eq. (12)-(17), and our additions (R^v, R^w, margins, collision costs, cap).
+    """Weights ω and constants r of eq. (12)-(17), and our additions (R^v, R^w, R^u, margins, collision costs,
+    cap, look-ahead).
 
     The paper gives none of these values; the defaults live in ``conf/env/*.yaml``
     with the reasons for them. The values here are the same defaults so that the
@@ -44,6 +45,9 @@ class RewardConfig:
     collision_cost: float = 0.05
     obstacle_collision_cost: float = 0.05
     cohesion_cap: float | None = 0.05
+    w_speed: float = 0.0
+    speed_limit: float = 2.0
+    obstacle_lookahead: float = 0.0
 
     def validate(self) -> None:
         if self.cohesion_cap is not None and not (math.isfinite(self.cohesion_cap) and self.cohesion_cap > 0):
@@ -60,6 +64,10 @@ class RewardConfig:
                 raise ValueError(f"reward.{f.name} must be >= 0 (it widens a safety distance), got {value!r}")
             if f.name.endswith("_cost") and value < 0:
                 raise ValueError(f"reward.{f.name} must be >= 0 (it is a cost, taken off the reward), got {value!r}")
+        if self.speed_limit <= 0:
+            raise ValueError(f"reward.speed_limit must be > 0 (a speed in m/s), got {self.speed_limit!r}")
+        if self.obstacle_lookahead < 0:
+            raise ValueError(f"reward.obstacle_lookahead must be >= 0 (a time in seconds), got {self.obstacle_lookahead!r}")
 
 
 @dataclass(frozen=True)

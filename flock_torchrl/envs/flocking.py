@@ -18,7 +18,7 @@ logger = logging.getLogger(__name__)
 
 REWARD_TERM_KEYS = (
     "reward_goal", "reward_separation", "reward_cohesion", "reward_obstacle", "reward_smooth", "reward_consensus",
-    "reward_wall",
+    "reward_wall", "reward_speed",
 )
 STATE_KEYS = ("robot_pos", "robot_vel", "obstacle_pos", "obstacle_vel", "target_pos")
 

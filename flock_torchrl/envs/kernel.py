@@ -84,7 +84,7 @@ def advance(
     geo = geometry(new_world)
     terms = reward_terms(
         config, geo["dist_to_target"], geo["robot_dist"], topology.other_mask, geo["obstacle_dist"], world.vel, vel,
-        wall_impact,
+        wall_impact, geo["obstacle_offsets"], obstacle_vel,
     )
     reward = weighted_reward(terms, config.reward).T.unsqueeze(-1)
     terms_public = {key: value.T.unsqueeze(-1) for key, value in terms.items()}

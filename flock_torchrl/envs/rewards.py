@@ -8,12 +8,18 @@ makes the penalty start before the violation that the metric counts (see ``conf/
 Pairwise inputs have shape ``[N, K, *batch]`` (robot i, other entity k); the terms come out as
 ``[N, *batch]``, *unweighted*; :func:`weighted_reward` applies the weights ω of eq. (12).
 
-Two terms are ours, not the paper's; with their weights at 0 the reward is the paper's eq. (12):
+Three terms are ours, not the paper's; with their weights at 0 the reward is the paper's eq. (12):
 
 * R^v (:func:`consensus_term`), the velocity-matching part of Olfati-Saber's flocking protocol,
   ``-Σ_j ‖v_i - v_j‖``;
 * R^w (:func:`wall_term`), ``-`` the speed a wall took from the robot on this step. Without it the arena's
   walls are a free brake: the policies learn to hit them at full speed next to a corner target.
+* R^u (:func:`speed_term`), ``-max(0, ‖v_i‖ - v_soft)``, a soft speed limit. An obstacle becomes visible at
+  ρ_p; above v_soft a robot covers ρ_p - ρ_o in so few steps that it cannot turn away in time.
+
+``obstacle_lookahead`` (ours; 0 is eq. 16) makes R^o's linear penalty act on the *closest approach* within
+the next τ seconds at the current relative velocity (:func:`closest_approach`), so an obstacle on a
+collision course is penalised before it arrives, while the collision cost stays on the true distance.
 """
 from __future__ import annotations
 
@@ -79,12 +85,32 @@ def obstacle_term(
     r_obstacle: float,
     collision_distance: float = 0.0,
     collision_cost: float = 0.0,
+    penalty_dist: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Eq. (16) summed over obstacles: ``r_obstacle`` if ``d_ik ≥ ρ_o`` else ``-(ρ_o - d_ik)``.
 
     ``collision_cost`` as in :func:`separation_term`, for pairs closer than the bare ρ_o (CCBRO).
+    ``penalty_dist`` (ours), if given, replaces ``d_ik`` in the linear part, e.g. the closest approach ahead;
+    the collision cost always uses the true ``obstacle_dist``.
     """
-    return _safety_per_pair(obstacle_dist, rho_o, r_obstacle, collision_distance, collision_cost).sum(1)
+    if penalty_dist is None:
+        return _safety_per_pair(obstacle_dist, rho_o, r_obstacle, collision_distance, collision_cost).sum(1)
+    per_pair = _safety_per_pair(penalty_dist, rho_o, r_obstacle, 0.0, 0.0)
+    if collision_cost:
+        per_pair = per_pair - collision_cost * (obstacle_dist < collision_distance).to(per_pair.dtype)
+    return per_pair.sum(1)
+
+
+def closest_approach(offsets: torch.Tensor, relative_velocity: torch.Tensor, horizon: float) -> torch.Tensor:
+    """``min_{0 ≤ s ≤ horizon} ‖r + s u‖`` for offsets ``r`` and relative velocities ``u`` (``[N, K, 2, B]``).
+
+    The distance a pair reaches within ``horizon`` seconds if both keep their velocities; at ``horizon`` 0
+    it is ``‖r‖``.
+    """
+    closing = -(offsets * relative_velocity).sum(-2, keepdim=True)
+    speed_sq = (relative_velocity * relative_velocity).sum(-2, keepdim=True)
+    time_of_closest = (closing / speed_sq.clamp_min(1e-12)).clamp(0.0, horizon)
+    return planar_norm(offsets + time_of_closest * relative_velocity)
 
 
 def smooth_term(vel_before: torch.Tensor, vel_after: torch.Tensor, min_speed: float) -> torch.Tensor:
@@ -115,6 +141,11 @@ def wall_term(wall_impact: torch.Tensor) -> torch.Tensor:
     return -wall_impact
 
 
+def speed_term(vel_after: torch.Tensor, speed_limit: float) -> torch.Tensor:
+    """R^u (ours): ``-max(0, ‖v_i‖ - speed_limit)`` from env-last velocities ``[N, 2, B]``."""
+    return -(planar_norm(vel_after) - speed_limit).clamp_min(0.0)
+
+
 def reward_terms(
     config: FlockingConfig,
     dist_to_target: torch.Tensor,
@@ -124,25 +155,37 @@ def reward_terms(
     vel_before: torch.Tensor,
     vel_after: torch.Tensor,
     wall_impact: torch.Tensor,
+    obstacle_offsets: torch.Tensor,
+    obstacle_vel: torch.Tensor,
 ) -> dict[str, torch.Tensor]:
-    """All seven unweighted terms, keyed as they are reported under ``("agents", "info")``."""
+    """All eight unweighted terms, keyed as they are reported under ``("agents", "info")``.
+
+    ``obstacle_offsets`` ``[N, M, 2, B]`` and the obstacles' velocities ``[M, 2, B]`` feed the look-ahead of R^o.
+    """
     r = config.reward
     rho_n, rho_c, rho_o = config.penalty_thresholds
+    obstacle_ahead = None
+    if r.obstacle_lookahead > 0:
+        relative_velocity = obstacle_vel.unsqueeze(0) - vel_after.unsqueeze(1)
+        obstacle_ahead = closest_approach(obstacle_offsets, relative_velocity, r.obstacle_lookahead)
     return {
         "reward_goal": goal_term(dist_to_target, config.rho_g, r.r_goal),
         "reward_separation": separation_term(
             robot_dist, other_mask, rho_n, r.r_avoid, config.rho_n, r.collision_cost
         ),
         "reward_cohesion": cohesion_term(robot_dist, other_mask, rho_c, r.r_comm, r.cohesion_cap),
-        "reward_obstacle": obstacle_term(obstacle_dist, rho_o, r.r_obstacle, config.rho_o, r.obstacle_collision_cost),
+        "reward_obstacle": obstacle_term(
+            obstacle_dist, rho_o, r.r_obstacle, config.rho_o, r.obstacle_collision_cost, obstacle_ahead
+        ),
         "reward_smooth": smooth_term(vel_before, vel_after, config.smooth_min_speed),
         "reward_consensus": consensus_term(vel_after, other_mask),
         "reward_wall": wall_term(wall_impact),
+        "reward_speed": speed_term(vel_after, r.speed_limit),
     }
 
 
 def weighted_reward(terms: dict[str, torch.Tensor], weights: RewardConfig) -> torch.Tensor:
-    """Eq. (12): ``ω_g R^g + ω_s R^s + ω_c R^c + ω_o R^o + ω_p R^p``, plus ``ω_v R^v + ω_w R^w`` (ours)."""
+    """Eq. (12): ``ω_g R^g + ω_s R^s + ω_c R^c + ω_o R^o + ω_p R^p``, plus ``ω_v R^v + ω_w R^w + ω_u R^u`` (ours)."""
     return (
         weights.w_goal * terms["reward_goal"]
         + weights.w_separation * terms["reward_separation"]
@@ -151,4 +194,5 @@ def weighted_reward(terms: dict[str, torch.Tensor], weights: RewardConfig) -> to
         + weights.w_smooth * terms["reward_smooth"]
         + weights.w_consensus * terms["reward_consensus"]
         + weights.w_wall * terms["reward_wall"]
+        + weights.w_speed * terms["reward_speed"]
     )

@@ -13,7 +13,7 @@ import torch
 from flock_torchrl.envs import FlockingEnv, RewardConfig
 
 BENCH_DIR = Path(__file__).resolve().parents[2] / "benchmarks"
-TERMS = ("goal", "separation", "cohesion", "obstacle", "smooth", "consensus", "wall")
+TERMS = ("goal", "separation", "cohesion", "obstacle", "smooth", "consensus", "wall", "speed")
 
 
 def _plain_module():
@@ -71,9 +71,11 @@ def _load_state(sim, state) -> None:
 def test_plain_reference_matches_flocking_env_step(scenario: str, layout: str) -> None:
     """From FlockingEnv's own state, one plain step gives FlockingEnv's observation, terms, reward and state."""
     num_envs = 32
-    # our terms switched on (weights, cap, collision costs), so that the reward check covers every term
+    # our terms switched on (weights, cap, collision costs, speed limit, look-ahead), so that the reward check
+    # covers every term
     env = FlockingEnv(num_envs=num_envs, scenario=scenario, seed=0, reward=RewardConfig(
-        w_consensus=0.5, w_wall=0.7, cohesion_cap=0.05, collision_cost=0.05, obstacle_collision_cost=0.05
+        w_consensus=0.5, w_wall=0.7, cohesion_cap=0.05, collision_cost=0.05, obstacle_collision_cost=0.05,
+        w_speed=0.6, speed_limit=1.0, obstacle_lookahead=0.3,
     ))
     sim = getattr(_plain_module(), layout)(num_envs, env.config, seed=1)
     gen = torch.Generator().manual_seed(0)

@@ -7,6 +7,7 @@ from torchrl.envs.utils import check_env_specs
 
 from flock_torchrl.envs import REWARD_TERM_KEYS, FlockingConfig, FlockingEnv, RewardConfig
 from flock_torchrl.envs.perception import observation_dim
+from flock_torchrl.envs.rewards import closest_approach
 
 
 def zero_action(env: FlockingEnv) -> torch.Tensor:
@@ -261,15 +262,57 @@ def test_wall_term_is_minus_the_speed_the_wall_removed():
     assert out["agents", "info", "reward_wall"].item() == 0.0
 
 
+def test_speed_term_penalises_only_the_speed_above_the_limit():
+    config = FlockingConfig(scenario="free", n_robots=2, reward=RewardConfig(speed_limit=1.0))
+    env = FlockingEnv(num_envs=1, config=config, seed=0)
+    env.reset()
+    env.set_state(robot_pos=torch.tensor([[[-0.5, 0.0], [0.5, 0.0]]]),
+                  robot_vel=torch.tensor([[[0.6, 0.8], [1.2, 1.6]]]))  # speeds 1.0 and 2.0
+    out = step_with(env, torch.zeros(1, 2, 2))
+    torch.testing.assert_close(out["agents", "info", "reward_speed"], torch.tensor([[[0.0], [-1.0]]]))
+
+
+def test_closest_approach_within_the_horizon():
+    offsets = torch.tensor([[[[1.0], [0.5]]]])  # [N=1, K=1, 2, B=1]: the other is at (1, 0.5)
+    towards = torch.tensor([[[[-2.0], [0.0]]]])  # ... and comes at 2 m/s along -x
+    assert closest_approach(offsets, towards, 0.0).item() == pytest.approx(math.hypot(1.0, 0.5))
+    assert closest_approach(offsets, towards, 0.25).item() == pytest.approx(math.hypot(0.5, 0.5))
+    assert closest_approach(offsets, towards, 1.0).item() == pytest.approx(0.5)  # passes at t = 0.5 s
+    assert closest_approach(offsets, -towards, 1.0).item() == pytest.approx(math.hypot(1.0, 0.5))  # moving away
+    assert closest_approach(offsets, torch.zeros_like(offsets), 1.0).item() == pytest.approx(math.hypot(1.0, 0.5))
+
+
+def test_obstacle_lookahead_penalises_an_approach_but_costs_collisions_on_the_true_distance():
+    reward = RewardConfig(obstacle_margin=0.0, obstacle_collision_cost=0.3, r_obstacle=0.0, obstacle_lookahead=0.2)
+    env = FlockingEnv(num_envs=1, config=FlockingConfig(scenario="static", n_robots=1, n_obstacles=1, reward=reward))
+    env.reset()
+    # after the step the robot is at x = 0.1, 0.2 from the obstacle, moving at 1 m/s towards it: in 0.2 s it
+    # would be 0.0 away, so the linear part pays -(0.1 - 0) but no collision cost (the true gap is 0.2)
+    env.set_state(robot_pos=torch.tensor([[[0.0, 0.0]]]), robot_vel=torch.tensor([[[1.0, 0.0]]]),
+                  obstacle_pos=torch.tensor([[[0.3, 0.0]]]))
+    out = step_with(env, torch.zeros(1, 1, 2))
+    assert out["agents", "info", "reward_obstacle"].item() == pytest.approx(-0.1, abs=1e-6)
+    env.set_state(robot_pos=torch.tensor([[[0.0, 0.0]]]), robot_vel=torch.tensor([[[-1.0, 0.0]]]),
+                  obstacle_pos=torch.tensor([[[0.1, 0.0]]]))  # 0.2 away after the step and leaving: nothing
+    out = step_with(env, torch.zeros(1, 1, 2))
+    assert out["agents", "info", "reward_obstacle"].item() == pytest.approx(0.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("key, value", [("speed_limit", 0.0), ("obstacle_lookahead", -0.1), ("w_speed", -1.0)])
+def test_speed_and_lookahead_settings_are_validated(key, value):
+    with pytest.raises(ValueError, match=key):
+        FlockingConfig(reward=RewardConfig(**{key: value})).validate()
+
+
 def test_reward_is_weighted_sum_of_terms():
     weights = RewardConfig(w_goal=1.5, w_separation=3.0, w_cohesion=0.7, w_obstacle=2.0, w_smooth=0.1,
-                           w_consensus=0.3, w_wall=0.4)
+                           w_consensus=0.3, w_wall=0.4, w_speed=0.6, speed_limit=0.5)
     env = FlockingEnv(num_envs=8, scenario="dynamic", seed=3, reward=weights)
     td = env.rollout(30)
     info = td["next", "agents", "info"]
     expected = (1.5 * info["reward_goal"] + 3.0 * info["reward_separation"] + 0.7 * info["reward_cohesion"]
                 + 2.0 * info["reward_obstacle"] + 0.1 * info["reward_smooth"] + 0.3 * info["reward_consensus"]
-                + 0.4 * info["reward_wall"])
+                + 0.4 * info["reward_wall"] + 0.6 * info["reward_speed"])
     torch.testing.assert_close(td["next", "agents", "reward"], expected)
 
 

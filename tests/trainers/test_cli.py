@@ -56,7 +56,7 @@ def test_tensorboard_tags_are_written(tmp_path):
     tags = set(events.Tags()["scalars"])
     expected = {"train/episode_return", "train/episode_reward_goal", "train/episode_reward_separation",
                 "train/episode_reward_cohesion", "train/episode_reward_obstacle", "train/episode_reward_smooth",
-                "train/episode_reward_consensus", "train/episode_reward_wall",
+                "train/episode_reward_consensus", "train/episode_reward_wall", "train/episode_reward_speed",
                 "train/loss_critic/robot_0", "train/loss_actor/robot_2", "train/td_error_mean/robot_1",
                 "train/beta", "train/exploration_sigma", "perf/transitions_per_s", "eval/success", "eval/ccbrr",
                 "eval/ccbro", "eval/mdbrt", "eval/mdbrr", "eval/connectivity"}
