@@ -12,6 +12,8 @@ from typing import Mapping
 
 __all__ = ["QualityBar"]
 
+_TINY = 1e-9  # a reference CCBRO of 0 (free): any contact is a large miss
+
 
 def _issue_min_success() -> dict[str, float]:
     return {"free": 0.95, "static": 0.90, "dynamic": 0.85}
@@ -42,3 +44,24 @@ class QualityBar:
             "ccbro": learned["ccbro"] <= reference["ccbro"],
             "connectivity": learned["connectivity"] >= self.min_connectivity,
         }
+
+    def shortfall(self, learned: Mapping[str, float], reference: Mapping[str, float], scenario: str) -> float:
+        """How far ``learned`` is from the criteria it misses: the sum of each miss relative to its threshold
+        (0 when all are met).
+
+        It compares candidates that meet equally many criteria. Unlike the return, it does not depend on the
+        reward the candidates were trained with.
+
+        Examples:
+            >>> QualityBar().shortfall({"success": 0.95, "ccbrr": 0.75, "ccbro": 1.2, "connectivity": 1.0},
+            ...                        {"ccbro": 1.0}, "static")  # CCBRR 50% and CCBRO 20% over
+            0.7
+        """
+        self.criteria(learned, reference, scenario)  # names an unknown scenario
+        misses = (
+            (self.min_success[scenario] - learned["success"]) / self.min_success[scenario],
+            (learned["ccbrr"] - self.max_ccbrr) / self.max_ccbrr,
+            (learned["ccbro"] - reference["ccbro"]) / max(reference["ccbro"], _TINY),
+            (self.min_connectivity - learned["connectivity"]) / self.min_connectivity,
+        )
+        return round(sum(max(miss, 0.0) for miss in misses), 12)

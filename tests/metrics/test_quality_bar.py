@@ -28,3 +28,19 @@ def test_success_threshold_depends_on_the_scenario():
 def test_unknown_scenario_is_named():
     with pytest.raises(ValueError, match="'maze'"):
         QualityBar().criteria(GOOD, {"ccbro": 1.0}, "maze")
+
+
+def test_shortfall_is_zero_when_every_criterion_is_met():
+    assert QualityBar().shortfall(GOOD, {"ccbro": 1.0}, "free") == 0.0
+
+
+def test_shortfall_adds_each_miss_relative_to_its_threshold():
+    learned = {"success": 0.81, "ccbrr": 1.0, "ccbro": 3.0, "connectivity": 0.95}  # 10%, 100%, 50% short
+    assert QualityBar().shortfall(learned, {"ccbro": 2.0}, "static") == pytest.approx(0.1 + 1.0 + 0.5)
+
+
+def test_shortfall_ranks_a_near_miss_above_a_far_one():
+    bar, reference = QualityBar(), {"ccbro": 2.26}
+    near = {"success": 0.87, "ccbrr": 0.36, "ccbro": 2.74, "connectivity": 0.98}
+    far = {"success": 0.94, "ccbrr": 0.35, "ccbro": 4.97, "connectivity": 1.0}
+    assert bar.shortfall(near, reference, "dynamic") < bar.shortfall(far, reference, "dynamic")
