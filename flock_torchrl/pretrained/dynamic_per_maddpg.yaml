@@ -1,5 +1,5 @@
-# training config of dynamic_per_maddpg.pt; trained for 18000 episodes
-seed: 2
+# training config of dynamic_per_maddpg.pt; trained for 54000 episodes
+seed: 0
 device: cpu
 resume: null
 checkpoint: null
@@ -50,9 +50,12 @@ env:
     separation_margin: 0.025
     cohesion_margin: 0.02
     obstacle_margin: 0.025
-    collision_cost: 0.05
-    obstacle_collision_cost: 0.05
+    collision_cost: 0.15
+    obstacle_collision_cost: 0.3
     cohesion_cap: 0.05
+    w_speed: 0.0
+    speed_limit: 2.0
+    obstacle_lookahead: 0.5
 algorithm:
   name: per_maddpg
   gamma: 0.95
@@ -99,12 +102,12 @@ replay:
 logger:
   backend: tensorboard
 train:
-  episodes: 20000
-  eval_every: 1000
+  episodes: 60000
+  eval_every: 2000
   eval_episodes: 100
   eval_seed: 1000
   checkpoint_every: 2000
-  keep_checkpoints: 10
+  keep_checkpoints: 30
   save_buffer: false
   save_best: true
   figure_every: 10000

@@ -1,5 +1,5 @@
 # training config of static_maddpg.pt; trained for 20000 episodes
-seed: 1
+seed: 2
 device: cpu
 resume: null
 checkpoint: null
