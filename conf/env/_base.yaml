@@ -57,7 +57,10 @@ reward:
   cohesion_cap: 0.05         # (ours) bound on one pair's R^c penalty, in metres of excess (null = eq. 15): a scattered
                              # flock early in training costs at most 0.5 per pair, so w_cohesion 10 holds the chain
                              # without drowning the goal signal
-  w_speed: 0.0               # (ours) R^u = -max(0, |v_i| - speed_limit), a soft speed limit; 0 = the paper's eq. (12)
+  w_speed: 0.0               # (ours) R^u = -max(0, |v_i| - speed_limit), a soft speed limit; 0 = the paper's eq. (12).
+                             # Capping the transit at 1 m/s did not reduce obstacle contacts (docs/reward_design.md §8)
   speed_limit: 2.0           # (ours) m/s where R^u starts
   obstacle_lookahead: 0.0    # (ours) seconds: R^o's linear penalty acts on the closest approach within this
-                             # horizon at the current relative velocity; 0 = eq. (16)
+                             # horizon at the current relative velocity; 0 = eq. (16). The shipped static / dynamic
+                             # PER-MADDPG policies use 0.3 / 0.5 with collision costs 0.15 / 0.3; not the default
+                             # because they learn more slowly (docs/reward_design.md §8)

@@ -14,8 +14,9 @@ Three terms are ours, not the paper's; with their weights at 0 the reward is the
   ``-Σ_j ‖v_i - v_j‖``;
 * R^w (:func:`wall_term`), ``-`` the speed a wall took from the robot on this step. Without it the arena's
   walls are a free brake: the policies learn to hit them at full speed next to a corner target.
-* R^u (:func:`speed_term`), ``-max(0, ‖v_i‖ - v_soft)``, a soft speed limit. An obstacle becomes visible at
-  ρ_p; above v_soft a robot covers ρ_p - ρ_o in so few steps that it cannot turn away in time.
+* R^u (:func:`speed_term`), ``-max(0, ‖v_i‖ - v_soft)``, a soft speed limit. It was added to test whether the
+  obstacle contacts came from robots too fast to turn away once an obstacle comes into view at ρ_p; they did
+  not (docs/reward_design.md §8), and it is off by default.
 
 ``obstacle_lookahead`` (ours; 0 is eq. 16) makes R^o's linear penalty act on the *closest approach* within
 the next τ seconds at the current relative velocity (:func:`closest_approach`), so an obstacle on a
@@ -36,11 +37,17 @@ def goal_term(dist_to_target: torch.Tensor, rho_g: float, r_goal: float) -> torc
 
 
 def _safety_per_pair(
-    dist: torch.Tensor, threshold: float, r_safe: float, collision_distance: float, collision_cost: float
+    dist: torch.Tensor,
+    threshold: float,
+    r_safe: float,
+    collision_distance: float,
+    collision_cost: float,
+    penalty_dist: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Eq. (14)/(16) per pair: ``r_safe`` if ``d ≥ threshold`` else ``-(threshold - d)``, minus ``collision_cost``
-    where ``d < collision_distance``."""
-    per_pair = torch.where(dist >= threshold, r_safe, dist - threshold)
+    where ``d < collision_distance``. ``penalty_dist``, if given, replaces ``d`` in the first part only."""
+    linear_dist = dist if penalty_dist is None else penalty_dist
+    per_pair = torch.where(linear_dist >= threshold, r_safe, linear_dist - threshold)
     if collision_cost:
         per_pair = per_pair - collision_cost * (dist < collision_distance).to(per_pair.dtype)
     return per_pair
@@ -93,12 +100,7 @@ def obstacle_term(
     ``penalty_dist`` (ours), if given, replaces ``d_ik`` in the linear part, e.g. the closest approach ahead;
     the collision cost always uses the true ``obstacle_dist``.
     """
-    if penalty_dist is None:
-        return _safety_per_pair(obstacle_dist, rho_o, r_obstacle, collision_distance, collision_cost).sum(1)
-    per_pair = _safety_per_pair(penalty_dist, rho_o, r_obstacle, 0.0, 0.0)
-    if collision_cost:
-        per_pair = per_pair - collision_cost * (obstacle_dist < collision_distance).to(per_pair.dtype)
-    return per_pair.sum(1)
+    return _safety_per_pair(obstacle_dist, rho_o, r_obstacle, collision_distance, collision_cost, penalty_dist).sum(1)
 
 
 def closest_approach(offsets: torch.Tensor, relative_velocity: torch.Tensor, horizon: float) -> torch.Tensor:
