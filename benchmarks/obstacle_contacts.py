@@ -18,16 +18,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import torch
-from omegaconf import OmegaConf
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from flock_torchrl.evaluate import baseline_policy, load_policy, resolve_checkpoint
 from flock_torchrl.metrics import pairwise_distances
-from flock_torchrl.trainers.builders import make_env
-from flock_torchrl.trainers.checkpoint import load_checkpoint
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling helper, also when loaded by path
+from policy_episodes import policies_on_episodes, split_label  # noqa: E402
 
 
 def contact_split(policy, env, near: float) -> dict[str, float]:
@@ -70,18 +70,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True, help="JSON path")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
+    try:
+        labelled = [split_label(item) for item in args.policies]
+    except ValueError as error:
+        parser.error(str(error))
     rows: dict[str, dict[str, float]] = {}
-    env = None
-    for item in args.policies:
-        label, sep, checkpoint = item.partition("=")
-        if not sep:
-            parser.error(f"expected LABEL=CHECKPOINT, got {item!r}")
-        payload = load_checkpoint(resolve_checkpoint(checkpoint))
-        env = make_env(OmegaConf.create(payload["config"]["env"]), num_envs=args.episodes, seed=args.seed,
-                       device="cpu")
-        rows[label] = contact_split(load_policy(payload, env), env, args.near)
-    env.set_seed(args.seed)
-    rows["Olfati-Saber"] = contact_split(baseline_policy("olfati_saber", env, args.seed), env, args.near)
+    for label, policy, env in policies_on_episodes(labelled, args.episodes, args.seed):
+        rows[label] = contact_split(policy, env, args.near)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"scenario": env.config.scenario, "episodes": args.episodes, "seed": args.seed,
                                     "near": args.near, "policies": args.policies, "rows": rows}, indent=1))

@@ -24,14 +24,13 @@ import sys
 from pathlib import Path
 
 import torch
-from omegaconf import OmegaConf
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from flock_torchrl.evaluate import baseline_policy, load_policy, resolve_checkpoint
 from flock_torchrl.metrics import is_connected, pairwise_distances
 from flock_torchrl.metrics.graph import upper_pairs
-from flock_torchrl.trainers.builders import make_env
-from flock_torchrl.trainers.checkpoint import load_checkpoint
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling helper, also when loaded by path
+from policy_episodes import policies_on_episodes, split_label  # noqa: E402
 
 
 def timeline(policy, env) -> dict[str, list[float]]:
@@ -57,18 +56,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True, help="figure path (.png); the JSON goes beside it")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
+    try:
+        labelled = [split_label(item) for item in args.policies]
+    except ValueError as error:
+        parser.error(str(error))
     curves: dict[str, dict[str, list[float]]] = {}
-    env = None
-    for item in args.policies:
-        label, sep, checkpoint = item.partition("=")
-        if not sep:
-            parser.error(f"expected LABEL=CHECKPOINT, got {item!r}")
-        payload = load_checkpoint(resolve_checkpoint(checkpoint))
-        env = make_env(OmegaConf.create(payload["config"]["env"]), num_envs=args.episodes, seed=args.seed,
-                       device="cpu")
-        curves[label] = timeline(load_policy(payload, env), env)
-    env.set_seed(args.seed)
-    curves["Olfati-Saber"] = timeline(baseline_policy("olfati_saber", env, args.seed), env)
+    for label, policy, env in policies_on_episodes(labelled, args.episodes, args.seed):
+        curves[label] = timeline(policy, env)
     plot(curves, args.out, env.config.scenario)
     args.out.with_suffix(".json").write_text(json.dumps(
         {"episodes": args.episodes, "seed": args.seed, "policies": args.policies, "curves": curves}, indent=1))

@@ -1,27 +1,16 @@
 """The violation timeline benchmark runs end to end on a few episodes, and its curves add up to the metrics."""
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 
-BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "violation_timeline.py"
 
-
-def _module():
-    spec = importlib.util.spec_from_file_location("violation_timeline", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_timeline_curves_sum_to_the_episode_metrics(tmp_path):
+def test_timeline_curves_sum_to_the_episode_metrics(tmp_path, load_benchmark):
     from flock_torchrl.evaluate import evaluate_checkpoint
 
     out = tmp_path / "violations.png"
-    assert _module().main(["shipped=pretrained:static_per_maddpg", "--episodes", "16", "--seed", "5", "--out", str(out)]) == 0
+    assert load_benchmark("violation_timeline").main(["shipped=pretrained:static_per_maddpg", "--episodes", "16", "--seed", "5", "--out", str(out)]) == 0
     curves = json.loads(out.with_suffix(".json").read_text())["curves"]
     assert out.stat().st_size > 0 and set(curves) == {"shipped", "Olfati-Saber"}
     metrics = evaluate_checkpoint("pretrained:static_per_maddpg", 16, 5)

@@ -1,0 +1,36 @@
+"""Shared by the diagnostic benchmarks (`violation_timeline.py`, `obstacle_contacts.py`): the policies named as
+``LABEL=CHECKPOINT`` on their command lines, each on fresh episodes of the env it was trained in, then the
+Olfati-Saber controller on the same episodes."""
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+from omegaconf import OmegaConf
+from tensordict.nn import TensorDictModuleBase
+
+from flock_torchrl.envs import FlockingEnv
+from flock_torchrl.evaluate import baseline_policy, load_policy, resolve_checkpoint
+from flock_torchrl.trainers.builders import make_env
+from flock_torchrl.trainers.checkpoint import load_checkpoint
+
+
+def split_label(item: str) -> tuple[str, str]:
+    """``"LABEL=CHECKPOINT"`` -> ``(label, checkpoint)``; a ``ValueError`` names an item without ``=``."""
+    label, sep, checkpoint = item.partition("=")
+    if not sep:
+        raise ValueError(f"expected LABEL=CHECKPOINT, got {item!r}")
+    return label, checkpoint
+
+
+def policies_on_episodes(
+    labelled: list[tuple[str, str]], episodes: int, seed: int
+) -> Iterator[tuple[str, TensorDictModuleBase, FlockingEnv]]:
+    """``(label, policy, env)`` for each ``(label, checkpoint)``, with ``episodes`` envs of seed ``seed``, and
+    last ``("Olfati-Saber", controller, env)`` on the last checkpoint's env, reseeded to the same episodes."""
+    env = None
+    for label, checkpoint in labelled:
+        payload = load_checkpoint(resolve_checkpoint(checkpoint))
+        env = make_env(OmegaConf.create(payload["config"]["env"]), num_envs=episodes, seed=seed, device="cpu")
+        yield label, load_policy(payload, env), env
+    env.set_seed(seed)
+    yield "Olfati-Saber", baseline_policy("olfati_saber", env, seed), env
