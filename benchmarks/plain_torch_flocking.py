@@ -206,6 +206,10 @@ class PlainTorchFlocking(_Episodes):
         other_pos = geo["rel_pos"][:, self.row, self.others]  # [B, N, N-1, 2]
         other_vel = rel_vel[:, self.row, self.others]
         obstacle_block = torch.cat([geo["obs_rel_pos"] * seen, obs_rel_vel * seen, seen], dim=-1)  # [B, N, M, 5]
+        if cfg.obstacle_order == "nearest":  # perceived obstacles nearest first, the others last
+            key = torch.where(seen.squeeze(-1) > 0, geo["d_ro"], torch.full_like(geo["d_ro"], float("inf")))
+            order = key.argsort(dim=2, stable=True).unsqueeze(-1).expand_as(obstacle_block)
+            obstacle_block = obstacle_block.gather(2, order)
         observation = torch.cat(
             [self.pos, self.vel, geo["target_off"], other_pos.reshape(b, n, -1), other_vel.reshape(b, n, -1),
              obstacle_block.reshape(b, n, -1)],
@@ -335,6 +339,10 @@ class PlainTorchFlockingEnvLast(_Episodes):
         other_pos = geo["rel_pos"].reshape(n * n, 2, b).index_select(0, self.others).reshape(n, -1, b)
         other_vel = rel_vel.reshape(n * n, 2, b).index_select(0, self.others).reshape(n, -1, b)
         obstacle_block = torch.cat([geo["obs_rel_pos"] * seen, obs_rel_vel * seen, seen], dim=2)  # [N, M, 5, B]
+        if cfg.obstacle_order == "nearest":
+            key = torch.where(seen.squeeze(2) > 0, geo["d_ro"], torch.full_like(geo["d_ro"], float("inf")))
+            order = key.argsort(dim=1, stable=True).unsqueeze(2).expand_as(obstacle_block)
+            obstacle_block = obstacle_block.gather(1, order)
         features = torch.cat([self.pos, self.vel, geo["target_off"], other_pos, other_vel,
                               obstacle_block.reshape(n, -1, b)], dim=1)  # [N, F, B]
         observation = features.reshape(-1, b).T.contiguous().reshape(b, n, -1)

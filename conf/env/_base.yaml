@@ -24,6 +24,8 @@ start_spacing: 0.15         # (ours) lattice spacing, > rho_n
 spawn_clearance: 0.15       # (ours) obstacles are redrawn if closer than this to a start or the target
 wall_zero_velocity: true    # (ours) robots hitting a wall lose their outward velocity
 smooth_min_speed: 1.0e-6    # R^p is 0 below this speed (the angle is undefined)
+obstacle_order: index       # (ours) obstacle blocks in the observation: index = obstacle k in slot k (the paper's
+                            # fixed layout); nearest = perceived obstacles nearest first, so one slot learns one skill
 reward:
   # Weights and constants of eq. (12)-(17): the paper gives none of them (ours). Tuned in docs/reward_design.md:
   # with the paper's linear penalties starting exactly at rho_n / rho_c (margins 0, w_separation 10) the policies

@@ -65,6 +65,7 @@ class EnvSchema:
     spawn_clearance: float = MISSING
     wall_zero_velocity: bool = MISSING
     smooth_min_speed: float = MISSING
+    obstacle_order: str = MISSING
     reward: RewardSchema = field(default_factory=RewardSchema)
 
 

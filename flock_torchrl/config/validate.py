@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from omegaconf import DictConfig
 
-from flock_torchrl.envs.config import SCENARIOS
+from flock_torchrl.envs.config import OBSTACLE_ORDERS, SCENARIOS
 
 CHOICES = {
     "algorithm.name": ("maddpg", "per_maddpg"),
@@ -11,6 +11,7 @@ CHOICES = {
     "logger.backend": ("tensorboard", "csv", "none"),
     "policy": ("maddpg", "olfati_saber", "random"),
     "env.scenario": tuple(SCENARIOS),
+    "env.obstacle_order": OBSTACLE_ORDERS,
 }
 POSITIVE_INTS = ("env.num_envs", "algorithm.batch_size", "algorithm.update_every", "replay.capacity",
                  "train.episodes", "train.eval_every", "train.eval_episodes", "train.checkpoint_every",

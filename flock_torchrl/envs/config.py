@@ -10,6 +10,8 @@ import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
+OBSTACLE_ORDERS = ("index", "nearest")
+
 SCENARIOS: dict[str, tuple[int, bool]] = {
     # name: (default number of obstacles, obstacles move)
     "free": (0, False),
@@ -80,6 +82,8 @@ class FlockingConfig:
         n_obstacles: number of obstacles M; ``None`` takes the scenario's default (0 / 5 / 5).
         dt: sampling period Δt of eq. (1).
         max_steps: episode length; the episode then ends with ``truncated=True``.
+        obstacle_order: order of the obstacle blocks in each robot's observation: ``"index"`` (obstacle k in
+            slot k, the paper's layout) or ``"nearest"`` (perceived obstacles nearest first, unseen ones last).
     """
 
     scenario: str = "static"
@@ -107,6 +111,7 @@ class FlockingConfig:
     spawn_clearance: float = 0.15
     wall_zero_velocity: bool = True
     smooth_min_speed: float = 1e-6
+    obstacle_order: str = "index"
     reward: RewardConfig = field(default_factory=RewardConfig)
 
     @property
@@ -140,6 +145,8 @@ class FlockingConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if self.obstacle_order not in OBSTACLE_ORDERS:
+            raise ValueError(f"unknown obstacle_order {self.obstacle_order!r}; expected one of {list(OBSTACLE_ORDERS)}")
         if self.rho_p <= self.rho_o:
             raise ValueError(f"rho_p ({self.rho_p}) must be > rho_o ({self.rho_o}): the paper requires ρ_p > ρ_o")
         if not (-self.arena_half_size <= self.target_low < self.target_high <= self.arena_half_size):

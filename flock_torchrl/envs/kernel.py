@@ -11,7 +11,13 @@ import torch
 
 from flock_torchrl.envs.config import FlockingConfig
 from flock_torchrl.envs.dynamics import confine_robots, integrate_robots, move_obstacles, planar_norm
-from flock_torchrl.envs.perception import build_observation, communication_graph, pairwise_offsets, shared_perception
+from flock_torchrl.envs.perception import (
+    build_observation,
+    communication_graph,
+    nearest_first,
+    pairwise_offsets,
+    shared_perception,
+)
 from flock_torchrl.envs.rewards import reward_terms, weighted_reward
 
 
@@ -53,9 +59,10 @@ def observe(world: WorldState, geo: dict[str, torch.Tensor], topology: Topology,
     """Observations ``[B, N, obs_dim]`` of the state ``world`` (with shared perception, Fig. 2)."""
     adjacency = communication_graph(geo["robot_dist"], config.rho_c, topology.not_self)
     seen = shared_perception(adjacency, geo["obstacle_dist"], config.rho_p)
+    order = nearest_first(geo["obstacle_dist"], seen) if config.obstacle_order == "nearest" else None
     return build_observation(
         world.pos, world.vel, geo["target_offsets"], geo["robot_offsets"], geo["obstacle_offsets"],
-        world.obstacle_vel, seen, topology.others,
+        world.obstacle_vel, seen, topology.others, order,
     )
 
 

@@ -43,6 +43,22 @@ def other_pair_index(n: int, device: torch.device | str) -> torch.Tensor:
     return idx[mask]
 
 
+def nearest_first(obstacle_dist: torch.Tensor, seen: torch.Tensor) -> torch.Tensor:
+    """Per robot, the obstacle indices ``[N, M, B]`` ordered perceived-nearest first, unperceived last.
+
+    Args:
+        obstacle_dist: ``[N, M, B]``.  seen: ``[N, M, B]`` bool (:func:`shared_perception`).
+
+    Examples:
+        >>> dist = torch.tensor([[[0.25], [0.05], [0.2]]])  # one robot, three obstacles, one env
+        >>> seen = torch.tensor([[[True], [True], [False]]])
+        >>> nearest_first(dist, seen).squeeze(-1).tolist()
+        [[1, 0, 2]]
+    """
+    key = torch.where(seen, obstacle_dist, torch.full_like(obstacle_dist, float("inf")))
+    return key.argsort(dim=1, stable=True)
+
+
 def build_observation(
     robot_pos: torch.Tensor,
     robot_vel: torch.Tensor,
@@ -52,6 +68,7 @@ def build_observation(
     obstacle_vel: torch.Tensor,
     seen: torch.Tensor,
     others: torch.Tensor,
+    order: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Robot-centric observation ``[B, N, obs_dim]`` from env-last inputs.
 
@@ -59,6 +76,7 @@ def build_observation(
     robots' relative positions (2(N-1), j in increasing order, x then y) and relative velocities (2(N-1)),
     then for every obstacle k its relative position (2), relative velocity (2) and a seen flag (1).
     Unseen obstacles are all zeros, so an observation never holds what its robot cannot perceive.
+    With ``order`` (``[N, M, B]``, e.g. :func:`nearest_first`) robot i's slot s holds obstacle ``order[i, s]``.
 
     Args:
         robot_pos, robot_vel, target_offsets: ``[N, 2, B]``.
@@ -72,6 +90,8 @@ def build_observation(
     seen_f = seen.to(robot_pos.dtype).unsqueeze(2)  # [N, M, 1, B]
     obstacle_rel_vel = pairwise_offsets(robot_vel, obstacle_vel)
     obstacle_block = torch.cat([obstacle_offsets * seen_f, obstacle_rel_vel * seen_f, seen_f], dim=2)
+    if order is not None:
+        obstacle_block = obstacle_block.gather(1, order.unsqueeze(2).expand_as(obstacle_block))
     features = torch.cat(
         [robot_pos, robot_vel, target_offsets, other_pos, other_vel, obstacle_block.reshape(n, -1, b)], dim=1
     )  # [N, F, B]

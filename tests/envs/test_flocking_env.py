@@ -344,6 +344,32 @@ def test_observation_layout():
     torch.testing.assert_close(obs, expected)
 
 
+def test_nearest_obstacle_order_puts_the_perceived_nearest_first():
+    env = FlockingEnv(num_envs=1, scenario="static", seed=0, n_obstacles=3, obstacle_order="nearest")
+    env.reset()
+    # robot 0: obstacle 2 at 0.1, obstacle 0 at 0.25, obstacle 1 unseen (0.9 away, and no neighbour near it)
+    td = env.set_state(
+        robot_pos=torch.tensor([[[0.0, 0.0], [-0.8, -0.8], [-0.8, 0.8]]]),
+        obstacle_pos=torch.tensor([[[0.25, 0.0], [0.9, 0.0], [0.0, 0.1]]]),
+    )
+    blocks = td["agents", "observation"][0, 0, -15:].reshape(3, 5)
+    torch.testing.assert_close(blocks[:, :2], torch.tensor([[0.0, 0.1], [0.25, 0.0], [0.0, 0.0]]))
+    assert blocks[:, 4].tolist() == [1.0, 1.0, 0.0]
+
+
+def test_nearest_order_permutes_the_index_order_blocks_per_robot():
+    def observations(order):
+        env = FlockingEnv(num_envs=16, scenario="dynamic", seed=3, obstacle_order=order)
+        torch.manual_seed(0)
+        return env.rollout(20, break_when_any_done=False)["next", "agents", "observation"]
+
+    index, nearest = observations("index"), observations("nearest")
+    torch.testing.assert_close(nearest[..., :14], index[..., :14])
+    by_index, by_nearest = (o[..., 14:].unflatten(-1, (5, 5)) for o in (index, nearest))
+    torch.testing.assert_close(by_nearest.sort(-2).values, by_index.sort(-2).values)
+    assert bool(by_nearest[..., 4].any())  # some obstacles were perceived, so the check is not vacuous
+
+
 def test_start_positions_and_spawn_clearance():
     env = FlockingEnv(num_envs=256, scenario="dynamic", seed=1)
     td = env.reset()
@@ -448,6 +474,7 @@ def test_wrong_action_shape_raises():
         ({"rho_p": 0.1}, r"rho_p \(0.1\) must be > rho_o"),
         ({"n_robots": 0}, "n_robots"),
         ({"dt": 0.0}, "dt"),
+        ({"obstacle_order": "closest"}, "unknown obstacle_order 'closest'"),
     ],
 )
 def test_bad_config_raises_naming_the_value(overrides, message):
@@ -471,9 +498,11 @@ def test_runs_on_cuda():
 
 
 @pytest.mark.integration
-def test_compiled_kernel_matches_eager():
+@pytest.mark.parametrize("obstacle_order", ["index", "nearest"])
+def test_compiled_kernel_matches_eager(obstacle_order):
     def run(compile_kernel):
-        env = FlockingEnv(num_envs=4, scenario="dynamic", seed=2, compile_kernel=compile_kernel)
+        env = FlockingEnv(num_envs=4, scenario="dynamic", seed=2, compile_kernel=compile_kernel,
+                          obstacle_order=obstacle_order)
         torch.manual_seed(0)
         return env.rollout(70, break_when_any_done=False)
 

@@ -83,6 +83,7 @@ def test_wrong_type_fails_at_compose_time(compose_config, override, key):
     ("algorithm.tau=2.0", "algorithm.tau=2.0"),
     ("env.num_envs=0", "env.num_envs=0"),
     ("env.scenario=maze", "env.scenario='maze'"),
+    ("env.obstacle_order=closest", "env.obstacle_order='closest'"),
     ("algorithm.lr_final_fraction=0", "algorithm.lr_final_fraction=0"),
 ])
 def test_bad_values_are_rejected_naming_the_key(compose_config, override, message):
