@@ -48,6 +48,13 @@ def resolve_checkpoint(name: str) -> Path:
 def load_policy(payload: dict[str, Any], env: FlockingEnv) -> TensorDictModuleBase:
     """The deterministic actor of a training checkpoint, checked against ``env``'s observation size."""
     train_cfg = OmegaConf.create(payload["config"])
+    # Checkpoints from before obstacle_order existed were trained with the index layout.
+    trained_order = train_cfg.env.get("obstacle_order", "index")
+    if trained_order != env.config.obstacle_order:
+        raise CheckpointError(
+            f"checkpoint was trained with obstacle_order={trained_order!r}, but this env has "
+            f"obstacle_order={env.config.obstacle_order!r}: the observation layouts differ"
+        )
     try:
         loss = make_loss(train_cfg, env)
         loss.load_state_dict(payload["loss"])
