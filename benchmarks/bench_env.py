@@ -7,6 +7,8 @@ reset of the envs whose episode ended (all of them every 60 steps, by truncation
 * ``flocking``: :class:`flock_torchrl.envs.FlockingEnv` through TorchRL's public
   ``env.step_and_maybe_reset(td)`` (what ``torchrl.collectors.Collector`` calls): ``EnvBase.step`` with its
   spec checks, ``step_mdp``, and the partial ``reset`` of done envs. The headline number.
+* ``flocking_nearest`` (extra): the same with ``obstacle_order="nearest"`` (a sort of each robot's obstacle
+  blocks per step): what that option costs.
 * ``flocking_rollout`` (extra): ``env.rollout(steps, policy, break_when_any_done=False)`` with a constant
   policy: the same steps plus stacking the trajectory.
 * ``flocking_raw`` (extra, diagnostic): ``env._step(td)`` and ``env._reset(td)`` called directly, bypassing
@@ -53,7 +55,8 @@ from plain_torch_flocking import PlainTorchFlocking, PlainTorchFlockingEnvLast  
 from flock_torchrl.envs import FlockingEnv  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "env.json"
-IMPLS = ("flocking", "flocking_compiled", "flocking_rollout", "flocking_raw", "plain_torch", "plain_torch_envlast", "vmas")
+IMPLS = ("flocking", "flocking_compiled", "flocking_nearest", "flocking_rollout", "flocking_raw", "plain_torch",
+         "plain_torch_envlast", "vmas")
 # Goals the project reports against (measured, never assumed).
 GOALS = {"flocking_at_1024_min": 1_000_000, "vs_vmas_at_1024_min": 25.0, "vs_plain_at_1024_min": 0.5,
          "flocking_at_1_min": 3_000}
@@ -67,8 +70,11 @@ def fixed_action(num_envs: int, n_robots: int, max_force: float, device: str, se
 
 
 # ----------------------------------------------------------------------------- runners
-def make_flocking(num_envs: int, args: argparse.Namespace, compile_kernel: bool = False) -> Runner:
-    env = FlockingEnv(num_envs=num_envs, scenario=args.scenario, seed=0, device=args.device, compile_kernel=compile_kernel)
+def make_flocking(
+    num_envs: int, args: argparse.Namespace, compile_kernel: bool = False, obstacle_order: str = "index"
+) -> Runner:
+    env = FlockingEnv(num_envs=num_envs, scenario=args.scenario, seed=0, device=args.device,
+                      compile_kernel=compile_kernel, obstacle_order=obstacle_order)
     action = fixed_action(num_envs, env.n_robots, env.config.max_force, args.device)
     state = {"td": env.reset()}
 
@@ -159,6 +165,7 @@ def make_vmas(num_envs: int, args: argparse.Namespace) -> Runner:
 FACTORIES: dict[str, Callable[[int, argparse.Namespace], Runner]] = {
     "flocking": make_flocking,
     "flocking_compiled": lambda num_envs, args: make_flocking(num_envs, args, compile_kernel=True),
+    "flocking_nearest": lambda num_envs, args: make_flocking(num_envs, args, obstacle_order="nearest"),
     "flocking_rollout": make_flocking_rollout,
     "flocking_raw": make_flocking_raw,
     "plain_torch": make_plain,
@@ -207,6 +214,7 @@ def summarize(num_envs: int, samples: dict[str, dict[str, list[float]]], clock: 
     row["ratio_flocking_compiled_plain"] = ratio(med["flocking_compiled"], med["plain_torch"])
     row["ratio_flocking_compiled_vmas"] = ratio(med["flocking_compiled"], med["vmas"])
     row["ratio_flocking_plain_envlast"] = ratio(med["flocking"], med["plain_torch_envlast"])
+    row["ratio_flocking_nearest_flocking"] = ratio(med["flocking_nearest"], med["flocking"])
     row["ratio_flocking_raw_plain"] = ratio(med["flocking_raw"], med["plain_torch"])
     row["ratio_flocking_raw_plain_envlast"] = ratio(med["flocking_raw"], med["plain_torch_envlast"])
     row[f"{other}_clock_steps_per_s"] = {
@@ -299,15 +307,16 @@ def markdown(rows: list[dict], threads: int, clock: str) -> str:
         "Extra FlockingEnv paths (env-steps/s, median)",
         "",
         "| B | step_and_maybe_reset | compile_kernel=True | compiled/VMAS | rollout | raw _step/_reset (no EnvBase) "
-        "| raw/plain | raw/plain env-last |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| raw/plain | raw/plain env-last | obstacle_order=nearest | nearest/index |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['num_envs']} | {_fmt(r['flocking_steps_per_s'])} | {_fmt(r['flocking_compiled_steps_per_s'])} | "
             f"{_fmt(r['ratio_flocking_compiled_vmas'], True)} | {_fmt(r['flocking_rollout_steps_per_s'])} | "
             f"{_fmt(r['flocking_raw_steps_per_s'])} | {_fmt(r['ratio_flocking_raw_plain'], True)} | "
-            f"{_fmt(r['ratio_flocking_raw_plain_envlast'], True)} |"
+            f"{_fmt(r['ratio_flocking_raw_plain_envlast'], True)} | {_fmt(r['flocking_nearest_steps_per_s'])} | "
+            f"{_fmt(r['ratio_flocking_nearest_flocking'], True)} |"
         )
     other = "wall" if clock == "cpu" else "cpu"
     lines += ["", f"The same on the {other} clock (env-steps/s, median)", "",

@@ -41,11 +41,13 @@ def test_quick_benchmark_writes_expected_json(tmp_path: Path) -> None:
     assert [row["num_envs"] for row in result["results"]] == [1, 16]
     vmas_installed = importlib.util.find_spec("vmas") is not None
     for row in result["results"]:
-        for impl in ("flocking", "flocking_rollout", "flocking_raw", "plain_torch", "plain_torch_envlast"):
+        for impl in ("flocking", "flocking_nearest", "flocking_rollout", "flocking_raw", "plain_torch", "plain_torch_envlast"):
             assert row[f"{impl}_steps_per_s"] > 0
             for clock in ("cpu", "wall"):
                 assert len(row["samples"][clock][impl]) == result["settings"]["repeats"]
             assert row["wall_clock_steps_per_s"][impl] > 0
+        assert row["ratio_flocking_nearest_flocking"] == pytest.approx(
+            row["flocking_nearest_steps_per_s"] / row["flocking_steps_per_s"])
         assert row["ratio_flocking_plain"] == pytest.approx(
             row["flocking_steps_per_s"] / row["plain_torch_steps_per_s"]
         )
