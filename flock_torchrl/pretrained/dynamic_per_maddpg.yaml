@@ -1,4 +1,4 @@
-# training config of dynamic_per_maddpg.pt; trained for 54000 episodes
+# training config of dynamic_per_maddpg.pt; trained for 50000 episodes
 seed: 0
 device: cpu
 resume: null
@@ -35,6 +35,7 @@ env:
   spawn_clearance: 0.15
   wall_zero_velocity: true
   smooth_min_speed: 1.0e-06
+  obstacle_order: nearest
   reward:
     w_goal: 1.0
     w_separation: 20.0
