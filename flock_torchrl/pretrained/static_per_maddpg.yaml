@@ -1,5 +1,5 @@
-# training config of static_per_maddpg.pt; trained for 56000 episodes
-seed: 1
+# training config of static_per_maddpg.pt; trained for 34000 episodes
+seed: 0
 device: cpu
 resume: null
 checkpoint: null
@@ -35,6 +35,7 @@ env:
   spawn_clearance: 0.15
   wall_zero_velocity: true
   smooth_min_speed: 1.0e-06
+  obstacle_order: nearest
   reward:
     w_goal: 1.0
     w_separation: 20.0
