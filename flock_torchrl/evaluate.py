@@ -50,10 +50,11 @@ def load_policy(payload: dict[str, Any], env: FlockingEnv) -> TensorDictModuleBa
     train_cfg = OmegaConf.create(payload["config"])
     # Checkpoints from before obstacle_order existed were trained with the index layout.
     trained_order = train_cfg.env.get("obstacle_order", "index")
-    if trained_order != env.config.obstacle_order:
+    if trained_order != env.config.obstacle_order and env.n_obstacles > 1:  # one obstacle or none: same layout
         raise CheckpointError(
             f"checkpoint was trained with obstacle_order={trained_order!r}, but this env has "
-            f"obstacle_order={env.config.obstacle_order!r}: the observation layouts differ"
+            f"obstacle_order={env.config.obstacle_order!r}: the observation layouts differ "
+            f"(override env.obstacle_order={trained_order})"
         )
     try:
         loss = make_loss(train_cfg, env)

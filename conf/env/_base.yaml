@@ -24,8 +24,11 @@ start_spacing: 0.15         # (ours) lattice spacing, > rho_n
 spawn_clearance: 0.15       # (ours) obstacles are redrawn if closer than this to a start or the target
 wall_zero_velocity: true    # (ours) robots hitting a wall lose their outward velocity
 smooth_min_speed: 1.0e-6    # R^p is 0 below this speed (the angle is undefined)
-obstacle_order: index       # (ours) obstacle blocks in the observation: index = obstacle k in slot k (the paper's
-                            # fixed layout); nearest = perceived obstacles nearest first, so one slot learns one skill
+obstacle_order: nearest     # (ours) obstacle blocks in the observation: nearest = perceived obstacles nearest first,
+                            # so one slot learns to avoid whichever obstacle is closest; index = obstacle k in slot k
+                            # (the paper's fixed layout, and FlockingConfig's default, which is what checkpoints
+                            # written before this key existed were trained with). At 20k episodes nearest cut CCBRO
+                            # by 15-20% at the same success (docs/reward_design.md §9)
 reward:
   # Weights and constants of eq. (12)-(17): the paper gives none of them (ours). Tuned in docs/reward_design.md:
   # with the paper's linear penalties starting exactly at rho_n / rho_c (margins 0, w_separation 10) the policies

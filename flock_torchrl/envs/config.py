@@ -84,6 +84,8 @@ class FlockingConfig:
         max_steps: episode length; the episode then ends with ``truncated=True``.
         obstacle_order: order of the obstacle blocks in each robot's observation: ``"index"`` (obstacle k in
             slot k, the paper's layout) or ``"nearest"`` (perceived obstacles nearest first, unseen ones last).
+            The Hydra default (``conf/env/_base.yaml``) is ``"nearest"``; this class keeps ``"index"``, the
+            layout of every checkpoint written before the option existed (their configs lack the key).
     """
 
     scenario: str = "static"

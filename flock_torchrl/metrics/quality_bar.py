@@ -57,11 +57,30 @@ class QualityBar:
             ...                        {"ccbro": 1.0}, "static")  # CCBRR 50% and CCBRO 20% over
             0.7
         """
+        return round(sum(max(miss, 0.0) for miss in self._relative_misses(learned, reference, scenario)), 12)
+
+    def margin(self, learned: Mapping[str, float], reference: Mapping[str, float], scenario: str) -> float:
+        """How close ``learned`` comes to failing: the smallest distance of a criterion to its threshold,
+        relative to the threshold (negative when a criterion is missed, by the largest miss).
+
+        Among candidates that meet every criterion, the one with the largest margin is the least likely to fail
+        one on other episodes.
+
+        Examples:
+            >>> QualityBar().margin({"success": 0.99, "ccbrr": 0.4, "ccbro": 0.97, "connectivity": 1.0},
+            ...                     {"ccbro": 1.0}, "static")  # CCBRO 3% under the controller's is the closest
+            0.03
+        """
+        return round(-max(self._relative_misses(learned, reference, scenario)), 12)
+
+    def _relative_misses(
+        self, learned: Mapping[str, float], reference: Mapping[str, float], scenario: str
+    ) -> tuple[float, float, float, float]:
+        """Per criterion, how far ``learned`` is on the wrong side of its threshold, relative to it."""
         self.criteria(learned, reference, scenario)  # names an unknown scenario
-        misses = (
+        return (
             (self.min_success[scenario] - learned["success"]) / self.min_success[scenario],
             (learned["ccbrr"] - self.max_ccbrr) / self.max_ccbrr,
             (learned["ccbro"] - reference["ccbro"]) / max(reference["ccbro"], _TINY),
             (self.min_connectivity - learned["connectivity"]) / self.min_connectivity,
         )
-        return round(sum(max(miss, 0.0) for miss in misses), 12)

@@ -60,15 +60,17 @@ def candidate_checkpoints(source: str | Path, every_checkpoint: bool = False) ->
 
 def select_policy(
     candidates: list[Path], episodes: int, seed: int, select: str = "return"
-) -> tuple[Path, dict[Path, tuple[int, float, float]]]:
+) -> tuple[Path, dict[Path, tuple[int, float, float, float]]]:
     """The best of the checkpoints ``candidates`` on ``episodes`` episodes of env seed ``seed``, and every
     candidate's score.
 
-    A score is ``(criteria met, -shortfall, mean return)``, compared in that order. With ``select="return"`` the
-    first two parts are always 0, so the return alone decides. With ``select="bar"`` they are the criteria of
-    :class:`~flock_torchrl.metrics.QualityBar` that the candidate meets on these episodes, against Olfati-Saber
-    on the same episodes, and how far it is from those it misses (:meth:`QualityBar.shortfall`). The return
-    only breaks a tie after that: candidates trained with different rewards have returns in different units.
+    A score is ``(criteria met, -shortfall, margin, mean return)``, compared in that order. With
+    ``select="return"`` the first three parts are always 0, so the return alone decides. With ``select="bar"``
+    they are the criteria of :class:`~flock_torchrl.metrics.QualityBar` that the candidate meets on these
+    episodes, against Olfati-Saber on the same episodes; how far it is from those it misses
+    (:meth:`QualityBar.shortfall`); and how close it comes to failing one (:meth:`QualityBar.margin`): among
+    candidates that meet them all, the one furthest from every threshold. The return only breaks a tie after
+    that: candidates trained with different rewards have returns in different units.
     """
     from flock_torchrl.evaluate import evaluate_baseline_for, evaluate_checkpoint
     from flock_torchrl.metrics import QualityBar
@@ -79,16 +81,17 @@ def select_policy(
     scores = {}
     for path in candidates:
         metrics = evaluate_checkpoint(path, episodes, seed)
-        met, shortfall = 0, 0.0
+        met, shortfall, margin = 0, 0.0, 0.0
         if select == "bar":
             scenario = load_checkpoint(path)["config"]["env"]["scenario"]
             if scenario not in references:
                 references[scenario] = evaluate_baseline_for(path, "olfati_saber", episodes, seed)
             met = sum(bar.criteria(metrics, references[scenario], scenario).values())
             shortfall = bar.shortfall(metrics, references[scenario], scenario)
-        scores[path] = (met, -shortfall, metrics["episode_return"])
-        logger.info("%s: %d criteria met, shortfall %.3f, validation return %.2f", path, met, shortfall,
-                    metrics["episode_return"])
+            margin = bar.margin(metrics, references[scenario], scenario)
+        scores[path] = (met, -shortfall, margin, metrics["episode_return"])
+        logger.info("%s: %d criteria met, shortfall %.3f, margin %.3f, validation return %.2f", path, met,
+                    shortfall, margin, metrics["episode_return"])
     return max(scores, key=scores.get), scores
 
 
@@ -102,15 +105,16 @@ def main(argv: list[str] | None = None) -> None:
                         help="a run directory offers every checkpoint it kept, not only best.pt")
     parser.add_argument("--select", choices=SELECTIONS, default="return",
                         help="return: highest validation return; bar: most quality-bar criteria met on the "
-                             "validation episodes, then the smallest shortfall on the others, then the return")
+                             "validation episodes, then the smallest shortfall on the others, then the largest "
+                             "margin to the thresholds, then the return")
     args = parser.parse_intermixed_args(argv)  # flags may sit between the sources and the destination
     candidates = [p for source in args.sources for p in candidate_checkpoints(source, args.every_checkpoint)]
     if len(candidates) == 1:
         chosen = candidates[0]
     else:
         chosen, scores = select_policy(candidates, args.episodes, args.seed, args.select)
-        for path, (met, negative_shortfall, value) in scores.items():
-            criteria = f"{met}/4 {-negative_shortfall:7.3f} " if args.select == "bar" else ""
+        for path, (met, negative_shortfall, margin, value) in scores.items():
+            criteria = f"{met}/4 {-negative_shortfall:7.3f} {margin:7.3f} " if args.select == "bar" else ""
             print(f"{'*' if path == chosen else ' '} {criteria}{value:9.2f}  {path}")
     path = export_policy(chosen, args.destination)
     print(f"wrote {path} from {chosen} ({path.stat().st_size / 1024:.0f} KiB)")

@@ -44,3 +44,21 @@ def test_shortfall_ranks_a_near_miss_above_a_far_one():
     near = {"success": 0.87, "ccbrr": 0.36, "ccbro": 2.74, "connectivity": 0.98}
     far = {"success": 0.94, "ccbrr": 0.35, "ccbro": 4.97, "connectivity": 1.0}
     assert bar.shortfall(near, reference, "dynamic") < bar.shortfall(far, reference, "dynamic")
+
+
+def test_margin_is_the_closest_criterion_to_its_threshold():
+    learned = {"success": 0.99, "ccbrr": 0.49, "ccbro": 0.8, "connectivity": 1.0}  # CCBRR 2% under, the closest
+    assert QualityBar().margin(learned, {"ccbro": 1.0}, "static") == pytest.approx(0.02)
+
+
+def test_margin_is_minus_the_largest_miss_when_a_criterion_fails():
+    learned = {"success": 0.99, "ccbrr": 0.45, "ccbro": 1.3, "connectivity": 0.99}  # CCBRO 30% over
+    assert QualityBar().margin(learned, {"ccbro": 1.0}, "static") == pytest.approx(-0.3)
+
+
+def test_margin_prefers_the_candidate_further_from_every_threshold():
+    bar, reference = QualityBar(), {"ccbro": 0.88}
+    close = {"success": 0.98, "ccbrr": 0.1, "ccbro": 0.87, "connectivity": 0.99}
+    clear = {"success": 0.95, "ccbrr": 0.3, "ccbro": 0.75, "connectivity": 0.99}
+    assert bar.shortfall(close, reference, "static") == bar.shortfall(clear, reference, "static") == 0.0
+    assert bar.margin(clear, reference, "static") > bar.margin(close, reference, "static")

@@ -164,10 +164,10 @@ def test_export_ships_the_candidate_with_the_best_validation_return(tmp_path):
     proc = run_cli("flock_torchrl.trainers.export", str(run_dir), str(shipped))
     assert f"from {run_dir / 'checkpoints' / 'best.pt'}" in proc.stdout
     # --select bar: most quality-bar criteria met on the validation episodes first, then the smallest shortfall,
-    # then the return
+    # then the largest margin, then the return
     proc = run_cli("flock_torchrl.trainers.export", str(run_dir), "--every-checkpoint", "--select", "bar",
                    str(shipped), "--episodes", "8")
     rows = [line.split() for line in proc.stdout.splitlines() if line.startswith(("*", " "))]
-    scores = {row[-1]: (int(row[-4].split("/")[0]), -float(row[-3]), float(row[-2])) for row in rows}
+    scores = {row[-1]: (int(row[-5].split("/")[0]), -float(row[-4]), float(row[-3]), float(row[-2])) for row in rows}
     chosen = [row[-1] for row in rows if row[0] == "*"]
     assert len(chosen) == 1 and scores[chosen[0]] == max(scores.values()) and f"from {chosen[0]}" in proc.stdout

@@ -52,8 +52,11 @@ def test_algorithm_picks_its_replay_unless_overridden(compose_config):
 
 
 def test_env_yaml_matches_the_simulator_defaults(compose_config):
-    # FlockingConfig keeps defaults so the env can be used without Hydra; they must not drift from conf/.
-    assert flocking_config(compose_config("env=static").env) == FlockingConfig(scenario="static")
+    # FlockingConfig keeps defaults so the env can be used without Hydra; they must not drift from conf/. The one
+    # intended difference: the class keeps obstacle_order="index", the layout of checkpoints older than the key.
+    composed = flocking_config(compose_config("env=static").env)
+    assert composed == FlockingConfig(scenario="static", obstacle_order="nearest")
+    assert FlockingConfig().obstacle_order == "index"
 
 
 def test_spec_keys_exist(compose_config):

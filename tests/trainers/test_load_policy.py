@@ -11,5 +11,10 @@ def test_a_checkpoint_without_obstacle_order_loads_into_an_index_env_only():
     payload["config"]["env"].pop("obstacle_order", None)  # as written before the option existed
     policy = load_policy(payload, FlockingEnv(num_envs=1, scenario="static", seed=0))
     assert policy is not None
-    with pytest.raises(CheckpointError, match="obstacle_order='index'.*obstacle_order='nearest'"):
+    with pytest.raises(CheckpointError, match="obstacle_order='index'.*obstacle_order='nearest'.*env.obstacle_order=index"):
         load_policy(payload, FlockingEnv(num_envs=1, scenario="static", seed=0, obstacle_order="nearest"))
+
+
+def test_without_obstacles_the_order_does_not_matter():
+    payload = load_checkpoint(resolve_checkpoint("pretrained:free_maddpg"))
+    assert load_policy(payload, FlockingEnv(num_envs=1, scenario="free", seed=0, obstacle_order="nearest"))
