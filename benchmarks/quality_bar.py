@@ -11,10 +11,15 @@ same episodes (``flock-eval``'s own evaluation loop: ``eval.seed`` 123, never us
 Prints a Markdown table with a pass/fail cell per criterion and writes ``benchmarks/results/quality_bar.json``.
 A checkpoint other than the shipped one can be checked with ``--checkpoint SCENARIO=PATH``.
 
+``--sets K`` then repeats the check on K more fresh sets of as many episodes (env seeds ``--sets-seed`` onwards,
+used nowhere else): how often each criterion holds on other episodes than the test ones, and the learned CCBRO
+minus the controller's, mean and standard deviation over the sets.
+
 Usage::
 
     python benchmarks/quality_bar.py                          # 300 episodes, seed 123
     python benchmarks/quality_bar.py --checkpoint free=runs/x/checkpoints/best.pt --out /tmp/q.json
+    python benchmarks/quality_bar.py --sets 10                # and 10 more sets of 300 (seeds 7001-7010)
 """
 from __future__ import annotations
 
@@ -61,6 +66,34 @@ def markdown_table(results: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
+def repeated_sets(scenario: str, checkpoint: str, episodes: int, seeds: range) -> dict:
+    """The bar on several fresh episode sets: per criterion the fraction of sets met, and CCBRO minus the
+    controller's (mean and standard deviation over the sets)."""
+    runs = [check_scenario(scenario, checkpoint, episodes, seed) for seed in seeds]
+    gaps = torch.tensor([r["learned"]["ccbro"] - r["olfati_saber"]["ccbro"] for r in runs])
+    return {
+        "seeds": list(seeds),
+        "met_fraction": {key: sum(r["passed"][key] for r in runs) / len(runs) for key in runs[0]["passed"]},
+        "all_met_fraction": sum(r["all_passed"] for r in runs) / len(runs),
+        "ccbro_gap_mean": gaps.mean().item(),
+        "ccbro_gap_std": gaps.std().item() if len(runs) > 1 else 0.0,
+        "sets": [{"seed": seed, **r} for seed, r in zip(seeds, runs)],
+    }
+
+
+def sets_table(sets: dict[str, dict]) -> str:
+    n = len(next(iter(sets.values()))["seeds"])
+    lines = [f"Met on {n} more fresh sets (fraction of sets)", "",
+             "| scenario | success | CCBRR | CCBRO | connectivity | all four | CCBRO − Olfati-Saber |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    for scenario, r in sets.items():
+        f = r["met_fraction"]
+        lines.append(f"| {scenario} | {f['success']:.1f} | {f['ccbrr']:.1f} | {f['ccbro']:.1f} | "
+                     f"{f['connectivity']:.1f} | {r['all_met_fraction']:.1f} | "
+                     f"{r['ccbro_gap_mean']:+.2f} ± {r['ccbro_gap_std']:.2f} |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=300)
@@ -68,8 +101,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--checkpoint", action="append", default=[], metavar="SCENARIO=PATH",
                         help="check PATH instead of the shipped policy of SCENARIO (repeatable)")
+    parser.add_argument("--sets", type=int, default=0, help="repeat on this many more fresh episode sets")
+    parser.add_argument("--sets-seed", type=int, default=7001, help="env seed of the first extra set")
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
+    if args.episodes < 1 or args.sets < 0:
+        parser.error(f"--episodes must be >= 1 and --sets >= 0, got {args.episodes} and {args.sets}")
     torch.set_num_threads(args.threads)
     checkpoints = {s: f"pretrained:{s}_per_maddpg" for s in MIN_SUCCESS}
     for item in args.checkpoint:
@@ -82,6 +119,11 @@ def main(argv: list[str] | None = None) -> int:
     print(table)
     out = {"benchmark": "quality_bar", "episodes": args.episodes, "seed": args.seed, "threads": args.threads,
            "torch": torch.__version__, "python": platform.python_version(), "results": results, "markdown": table}
+    if args.sets:
+        seeds = range(args.sets_seed, args.sets_seed + args.sets)
+        out["repeated"] = {s: repeated_sets(s, c, args.episodes, seeds) for s, c in checkpoints.items()}
+        out["repeated_markdown"] = sets_table(out["repeated"])
+        print("\n" + out["repeated_markdown"])
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=2) + "\n")
     return 0

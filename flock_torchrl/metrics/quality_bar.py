@@ -60,27 +60,42 @@ class QualityBar:
         return round(sum(max(miss, 0.0) for miss in self._relative_misses(learned, reference, scenario)), 12)
 
     def margin(self, learned: Mapping[str, float], reference: Mapping[str, float], scenario: str) -> float:
-        """How close ``learned`` comes to failing: the smallest distance of a criterion to its threshold,
-        relative to the threshold (negative when a criterion is missed, by the largest miss).
+        """How close ``learned`` comes to failing: the smallest distance of a criterion to its threshold, as a
+        fraction of the room that criterion has (negative when one is missed).
 
-        Among candidates that meet every criterion, the one with the largest margin is the least likely to fail
-        one on other episodes.
+        The room of success and connectivity, fractions that cannot exceed 1, is ``1 - threshold``; that of
+        CCBRR and CCBRO, counts that cannot go below 0, is the threshold. A connectivity of 0.99 against 0.95
+        thus uses 80% of its room, where "4% over the threshold" would always look like the closest call. Among
+        candidates that meet every criterion, the one with the largest margin is the least likely to fail one
+        on other episodes.
 
         Examples:
-            >>> QualityBar().margin({"success": 0.99, "ccbrr": 0.4, "ccbro": 0.97, "connectivity": 1.0},
-            ...                     {"ccbro": 1.0}, "static")  # CCBRO 3% under the controller's is the closest
-            0.03
+            >>> QualityBar().margin({"success": 0.99, "ccbrr": 0.4, "ccbro": 0.9, "connectivity": 0.99},
+            ...                     {"ccbro": 1.0}, "static")  # CCBRO 10% under the controller's is the closest
+            0.1
         """
-        return round(-max(self._relative_misses(learned, reference, scenario)), 12)
+        success_room = 1.0 - self.min_success[scenario]
+        rooms = (max(success_room, _TINY), self.max_ccbrr, max(reference["ccbro"], _TINY),
+                 max(1.0 - self.min_connectivity, _TINY))
+        misses = self._misses(learned, reference, scenario)
+        return round(min(-miss / room for miss, room in zip(misses, rooms)), 12) + 0.0  # no -0.0
+
+    def _misses(
+        self, learned: Mapping[str, float], reference: Mapping[str, float], scenario: str
+    ) -> tuple[float, float, float, float]:
+        """Per criterion, how far ``learned`` is on the wrong side of its threshold (negative: the right side)."""
+        self.criteria(learned, reference, scenario)  # names an unknown scenario
+        return (
+            self.min_success[scenario] - learned["success"],
+            learned["ccbrr"] - self.max_ccbrr,
+            learned["ccbro"] - reference["ccbro"],
+            self.min_connectivity - learned["connectivity"],
+        )
 
     def _relative_misses(
         self, learned: Mapping[str, float], reference: Mapping[str, float], scenario: str
-    ) -> tuple[float, float, float, float]:
-        """Per criterion, how far ``learned`` is on the wrong side of its threshold, relative to it."""
-        self.criteria(learned, reference, scenario)  # names an unknown scenario
-        return (
-            (self.min_success[scenario] - learned["success"]) / self.min_success[scenario],
-            (learned["ccbrr"] - self.max_ccbrr) / self.max_ccbrr,
-            (learned["ccbro"] - reference["ccbro"]) / max(reference["ccbro"], _TINY),
-            (self.min_connectivity - learned["connectivity"]) / self.min_connectivity,
-        )
+    ) -> tuple[float, ...]:
+        """:meth:`_misses`, each relative to its threshold."""
+        thresholds = (self.min_success[scenario], self.max_ccbrr, max(reference["ccbro"], _TINY),
+                      self.min_connectivity)
+        return tuple(miss / threshold for miss, threshold in zip(self._misses(learned, reference, scenario), thresholds))

@@ -1,4 +1,4 @@
-# training config of dynamic_per_maddpg.pt; trained for 50000 episodes
+# training config of dynamic_per_maddpg.pt; trained for 38000 episodes
 seed: 0
 device: cpu
 resume: null

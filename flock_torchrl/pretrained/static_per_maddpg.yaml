@@ -1,5 +1,5 @@
-# training config of static_per_maddpg.pt; trained for 34000 episodes
-seed: 0
+# training config of static_per_maddpg.pt; trained for 38000 episodes
+seed: 3
 device: cpu
 resume: null
 checkpoint: null

@@ -46,19 +46,20 @@ def test_shortfall_ranks_a_near_miss_above_a_far_one():
     assert bar.shortfall(near, reference, "dynamic") < bar.shortfall(far, reference, "dynamic")
 
 
-def test_margin_is_the_closest_criterion_to_its_threshold():
-    learned = {"success": 0.99, "ccbrr": 0.49, "ccbro": 0.8, "connectivity": 1.0}  # CCBRR 2% under, the closest
-    assert QualityBar().margin(learned, {"ccbro": 1.0}, "static") == pytest.approx(0.02)
+def test_margin_is_the_closest_criterion_as_a_fraction_of_its_room():
+    # success uses 90% of its room (0.09 of 0.1), CCBRR 20% (0.1 of 0.5), CCBRO 20%, connectivity 60% (0.03 of 0.05)
+    learned = {"success": 0.99, "ccbrr": 0.4, "ccbro": 0.8, "connectivity": 0.98}
+    assert QualityBar().margin(learned, {"ccbro": 1.0}, "static") == pytest.approx(0.2)
 
 
-def test_margin_is_minus_the_largest_miss_when_a_criterion_fails():
+def test_margin_is_negative_when_a_criterion_fails():
     learned = {"success": 0.99, "ccbrr": 0.45, "ccbro": 1.3, "connectivity": 0.99}  # CCBRO 30% over
     assert QualityBar().margin(learned, {"ccbro": 1.0}, "static") == pytest.approx(-0.3)
 
 
 def test_margin_prefers_the_candidate_further_from_every_threshold():
     bar, reference = QualityBar(), {"ccbro": 0.88}
-    close = {"success": 0.98, "ccbrr": 0.1, "ccbro": 0.87, "connectivity": 0.99}
+    close = {"success": 0.98, "ccbrr": 0.1, "ccbro": 0.87, "connectivity": 0.999}
     clear = {"success": 0.95, "ccbrr": 0.3, "ccbro": 0.75, "connectivity": 0.99}
     assert bar.shortfall(close, reference, "static") == bar.shortfall(clear, reference, "static") == 0.0
     assert bar.margin(clear, reference, "static") > bar.margin(close, reference, "static")
