@@ -140,7 +140,10 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     probe = make_env(env_cfg, num_envs=1, seed=cfg.eval.seed, device=cfg.device)
     policy = load_policy(payload, probe) if payload is not None else baseline_policy(policy_name, probe, cfg.eval.seed)
     metrics, rollout, env = evaluate(policy, env_cfg, cfg.eval, cfg.device)
-    metrics.update(policy=policy_name, scenario=env.config.scenario, checkpoint=cfg.checkpoint, seed=cfg.eval.seed)
+    # "policy" is the actor type; a checkpoint's algorithm (maddpg or per_maddpg) is what trained it
+    algorithm = payload["config"]["algorithm"]["name"] if payload is not None else None
+    metrics.update(policy=policy_name, algorithm=algorithm, scenario=env.config.scenario, checkpoint=cfg.checkpoint,
+                   seed=cfg.eval.seed)
     out_dir = Path(cfg.eval.output_dir) if cfg.eval.output_dir else Path(HydraConfig.get().runtime.output_dir)
     _write_figures(rollout, env, out_dir, cfg.eval.gif)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))

@@ -135,6 +135,7 @@ def test_shipped_policy_loads_and_flies(tmp_path):
                    "eval.seed=77", "eval.gif=false", f"hydra.run.dir={tmp_path}")
     metrics = json.loads(proc.stdout.strip().splitlines()[-1])
     assert metrics["scenario"] == "free" and metrics["success"] >= 0.9
+    assert metrics["policy"] == "maddpg" and metrics["algorithm"] == "per_maddpg"
     proc = run_cli("flock_torchrl.evaluate", "checkpoint=pretrained:nowhere_maddpg", check=False)
     assert proc.returncode == 2 and "free_per_maddpg" in proc.stderr
 
