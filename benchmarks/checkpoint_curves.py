@@ -50,10 +50,10 @@ def kept_checkpoints(run_dir: Path, every: int) -> list[tuple[int, Path]]:
     return sorted(found)
 
 
-def run_curve(run_dir: Path, every: int, episodes: int, seed: int) -> dict[str, list[float]]:
-    """The metrics of each kept checkpoint of one run: ``{"episodes": [...], "ccbro": [...], ...}``."""
+def run_curve(kept: list[tuple[int, Path]], episodes: int, seed: int) -> dict[str, list[float]]:
+    """The metrics of one run's ``kept`` checkpoints: ``{"episodes": [...], "ccbro": [...], ...}``."""
     curve: dict[str, list[float]] = defaultdict(list)
-    for trained, path in kept_checkpoints(run_dir, every):
+    for trained, path in kept:
         metrics = evaluate_checkpoint(path, episodes, seed)
         curve["episodes"].append(trained)
         for name in METRICS:
@@ -100,9 +100,9 @@ def main(argv: list[str] | None = None) -> int:
     groups: dict[str, list[dict]] = defaultdict(list)
     references: dict[str, dict] = {}
     for label, run in labelled:
-        curve = run_curve(Path(run), args.every, args.episodes, args.seed)
-        groups[label].append({"run": run, **curve})
-        first = kept_checkpoints(Path(run), args.every)[0][1]
+        kept = kept_checkpoints(Path(run), args.every)
+        groups[label].append({"run": run, **run_curve(kept, args.episodes, args.seed)})
+        first = kept[0][1]
         scenario = load_checkpoint(first)["config"]["env"]["scenario"]
         if scenario not in references:
             references[scenario] = evaluate_baseline_for(first, "olfati_saber", args.episodes, args.seed)

@@ -26,7 +26,7 @@ from flock_torchrl.config import validate_config
 from flock_torchrl.envs import FlockingEnv
 from flock_torchrl.hydra_app import CONFIG_PATH, setup
 from flock_torchrl.metrics import episode_metrics
-from flock_torchrl.trainers.builders import make_env, make_loss, set_threads
+from flock_torchrl.trainers.builders import flocking_config, make_env, make_loss, set_threads
 from flock_torchrl.trainers.checkpoint import CheckpointError, load_checkpoint
 
 logger = logging.getLogger("flock_torchrl.evaluate")
@@ -48,8 +48,8 @@ def resolve_checkpoint(name: str) -> Path:
 def load_policy(payload: dict[str, Any], env: FlockingEnv) -> TensorDictModuleBase:
     """The deterministic actor of a training checkpoint, checked against ``env``'s observation size."""
     train_cfg = OmegaConf.create(payload["config"])
-    # Checkpoints from before obstacle_order existed were trained with the index layout.
-    trained_order = train_cfg.env.get("obstacle_order", "index")
+    # flocking_config fills keys that older checkpoints lack with FlockingConfig's defaults (index layout)
+    trained_order = flocking_config(train_cfg.env).obstacle_order
     if trained_order != env.config.obstacle_order and env.n_obstacles > 1:  # one obstacle or none: same layout
         raise CheckpointError(
             f"checkpoint was trained with obstacle_order={trained_order!r}, but this env has "

@@ -74,8 +74,7 @@ class QualityBar:
             ...                     {"ccbro": 1.0}, "static")  # CCBRO 10% under the controller's is the closest
             0.1
         """
-        success_room = 1.0 - self.min_success[scenario]
-        rooms = (max(success_room, _TINY), self.max_ccbrr, max(reference["ccbro"], _TINY),
+        rooms = (max(1.0 - self.min_success[scenario], _TINY), self.max_ccbrr, max(reference["ccbro"], _TINY),
                  max(1.0 - self.min_connectivity, _TINY))
         misses = self._misses(learned, reference, scenario)
         return round(min(-miss / room for miss, room in zip(misses, rooms)), 12) + 0.0  # no -0.0

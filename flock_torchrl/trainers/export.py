@@ -6,7 +6,7 @@ Usage::
     # several candidates (checkpoints, or run directories: their best.pt, else last.pt; with
     # --every-checkpoint all that they kept): the one with the highest mean return on validation episodes
     # is shipped; with --select bar, the one that meets the most quality-bar criteria there, then the one
-    # closest to the criteria it misses, then by return
+    # closest to the criteria it misses, then the one furthest from every threshold, then by return
     python -m flock_torchrl.trainers.export runs/sweep/per_maddpg_static_seed* \\
         flock_torchrl/pretrained/static_per_maddpg.pt --episodes 300 --seed 2024
 
