@@ -132,6 +132,7 @@ class TrainSchema:
     keep_checkpoints: int = MISSING
     save_buffer: bool = MISSING
     save_best: bool = MISSING
+    best_by: str = MISSING
     figure_every: int = MISSING
     progress: bool = MISSING
 

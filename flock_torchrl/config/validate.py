@@ -12,6 +12,7 @@ CHOICES = {
     "policy": ("maddpg", "olfati_saber", "random"),
     "env.scenario": tuple(SCENARIOS),
     "env.obstacle_order": OBSTACLE_ORDERS,
+    "train.best_by": ("bar", "return"),
 }
 POSITIVE_INTS = ("env.num_envs", "algorithm.batch_size", "algorithm.update_every", "replay.capacity",
                  "train.episodes", "train.eval_every", "train.eval_episodes", "train.checkpoint_every",

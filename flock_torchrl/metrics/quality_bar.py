@@ -45,6 +45,25 @@ class QualityBar:
             "connectivity": learned["connectivity"] >= self.min_connectivity,
         }
 
+    def score(self, learned: Mapping[str, float], reference: Mapping[str, float], scenario: str
+              ) -> tuple[int, float, float]:
+        """How well ``learned`` does against the bar, as a tuple that compares larger-is-better: the number of
+        criteria met, then minus the :meth:`shortfall` on the others, then the :meth:`margin` to every threshold.
+
+        Unlike the return, the score does not depend on the reward a policy was trained with, so it ranks the
+        checkpoints of one run and those of runs with different rewards alike.
+
+        Examples:
+            >>> bar = QualityBar()
+            >>> reference = {"ccbro": 1.0}
+            >>> safe = {"success": 0.99, "ccbrr": 0.2, "ccbro": 0.5, "connectivity": 0.99}
+            >>> crowded = {"success": 1.0, "ccbrr": 0.75, "ccbro": 0.5, "connectivity": 1.0}
+            >>> bar.score(safe, reference, "static") > bar.score(crowded, reference, "static")
+            True
+        """
+        met = sum(self.criteria(learned, reference, scenario).values())
+        return met, -self.shortfall(learned, reference, scenario) + 0.0, self.margin(learned, reference, scenario)
+
     def shortfall(self, learned: Mapping[str, float], reference: Mapping[str, float], scenario: str) -> float:
         """How far ``learned`` is from the criteria it misses: the sum of each miss relative to its threshold
         (0 when all are met).

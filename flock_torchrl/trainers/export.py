@@ -81,17 +81,15 @@ def select_policy(
     scores = {}
     for path in candidates:
         metrics = evaluate_checkpoint(path, episodes, seed)
-        met, shortfall, margin = 0, 0.0, 0.0
+        met, negative_shortfall, margin = 0, 0.0, 0.0
         if select == "bar":
             scenario = load_checkpoint(path)["config"]["env"]["scenario"]
             if scenario not in references:
                 references[scenario] = evaluate_baseline_for(path, "olfati_saber", episodes, seed)
-            met = sum(bar.criteria(metrics, references[scenario], scenario).values())
-            shortfall = bar.shortfall(metrics, references[scenario], scenario)
-            margin = bar.margin(metrics, references[scenario], scenario)
-        scores[path] = (met, -shortfall, margin, metrics["episode_return"])
+            met, negative_shortfall, margin = bar.score(metrics, references[scenario], scenario)
+        scores[path] = (met, negative_shortfall, margin, metrics["episode_return"])
         logger.info("%s: %d criteria met, shortfall %.3f, margin %.3f, validation return %.2f", path, met,
-                    shortfall, margin, metrics["episode_return"])
+                    -negative_shortfall, margin, metrics["episode_return"])
     return max(scores, key=scores.get), scores
 
 

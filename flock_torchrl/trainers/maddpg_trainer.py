@@ -20,7 +20,7 @@ from tensordict.nn import TensorDictSequential
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from flock_torchrl.envs import REWARD_TERM_KEYS
-from flock_torchrl.metrics import episode_metrics
+from flock_torchrl.metrics import QualityBar, episode_metrics
 from flock_torchrl.objectives import ForeachSoftUpdate
 from flock_torchrl.trainers.builders import (
     TRANSITION_KEYS,
@@ -52,6 +52,8 @@ class Counters:
     updates_due_at: int = 0
     evaluations: int = 0
     best_eval_return: float = float("-inf")
+    # train.best_by=bar: (criteria met, -shortfall, margin, return) of best.pt's evaluation; empty before any
+    best_eval_score: tuple[float, ...] = ()
 
 
 class MADDPGTrainer:
@@ -77,6 +79,7 @@ class MADDPGTrainer:
         self._episode_sums = self._zero_episode_sums()
         self._round_stats: list[torch.Tensor] = []
         self._last_eval: dict[str, float] = {}
+        self._reference: dict[str, float] | None = None
         self._transitions_per_s = 0.0
         self._clock = (time.perf_counter(), 0)
         self.timer = PhaseTimer()
@@ -197,10 +200,33 @@ class MADDPGTrainer:
             plt.close(figure)
         self.counters.evaluations += 1
         self._last_eval = metrics
-        if self.cfg.train.save_best and metrics["episode_return"] > self.counters.best_eval_return:
+        if self.cfg.train.save_best:
+            self._keep_if_best(metrics)
+        return metrics
+
+    def _keep_if_best(self, metrics: dict[str, float]) -> None:
+        """Writes ``best.pt`` when this evaluation beats every earlier one: by the quality bar's criteria, then
+        its shortfall and margin, then the return (``train.best_by=bar``), or by the return alone."""
+        score = (*self._bar_score(metrics), metrics["episode_return"])
+        if score > tuple(self.counters.best_eval_score):
+            self.counters.best_eval_score = score
             self.counters.best_eval_return = metrics["episode_return"]
             save_checkpoint(self.state(with_buffer=False), self.run_dir / "checkpoints" / "best.pt")
-        return metrics
+
+    def _bar_score(self, metrics: dict[str, float]) -> tuple[float, ...]:
+        if self.cfg.train.best_by == "return":
+            return ()
+        if self._reference is None:  # the controller on the same evaluation episodes, computed once
+            from flock_torchrl.policies import OlfatiSaberController
+
+            self.eval_env.set_seed(self.cfg.train.eval_seed)
+            with torch.no_grad():
+                rollout = self.eval_env.rollout(self.cfg.env.max_steps, OlfatiSaberController(self.eval_env.config))
+            self._reference = episode_metrics(rollout, self.eval_env.config)
+        score = QualityBar().score(metrics, self._reference, self.cfg.env.scenario)
+        self.logger.log_scalars({"eval/bar_criteria_met": float(score[0]), "eval/bar_margin": score[2]},
+                                step=self.counters.episodes)
+        return score
 
     # ------------------------------------------------------------------ checkpoints
     def state(self, with_buffer: bool) -> dict[str, Any]:
@@ -217,6 +243,7 @@ class MADDPGTrainer:
 
     def load_state(self, payload: dict[str, Any]) -> None:
         self.counters = Counters(**payload["counters"])
+        self.counters.best_eval_score = tuple(self.counters.best_eval_score)
         self.loss.load_state_dict(payload["loss"])
         self.optimizers.load_state_dict(payload["optimizers"])
         self.noise.load_state_dict(payload["noise"])
