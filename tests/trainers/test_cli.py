@@ -34,7 +34,8 @@ def test_smoke_run_of_every_algorithm_and_replay(tmp_path, algorithm, replay):
 
 def test_best_checkpoint_holds_the_policy_of_the_best_evaluation(tmp_path):
     run_dir = tmp_path / "run"
-    run_cli("flock_torchrl.train", *SMOKE, "env=free", "logger=csv", "train.eval_every=20", f"hydra.run.dir={run_dir}")
+    run_cli("flock_torchrl.train", *SMOKE, "env=free", "logger=csv", "train.eval_every=20", "train.best_by=return",
+            f"hydra.run.dir={run_dir}")
     rows = (run_dir / "csv" / "scalars" / "eval" / "episode_return.csv").read_text().split()
     returns = {int(float(step)): float(value) for step, value in (row.split(",")[:2] for row in rows)}
     best_episode = max(returns, key=returns.get)
@@ -44,6 +45,36 @@ def test_best_checkpoint_holds_the_policy_of_the_best_evaluation(tmp_path):
     assert best["counters"]["best_eval_return"] == pytest.approx(returns[best_episode])
     last = torch.load(run_dir / "checkpoints" / "last.pt", weights_only=True)
     assert last["counters"]["best_eval_return"] == pytest.approx(max(returns.values()))
+
+
+def _csv_series(run_dir, name):
+    rows = (run_dir / "csv" / "scalars" / "eval" / f"{name}.csv").read_text().split()
+    return {int(float(step)): float(value) for step, value in (row.split(",")[:2] for row in rows)}
+
+
+def test_best_checkpoint_meets_the_most_quality_bar_criteria(tmp_path):
+    from omegaconf import OmegaConf
+
+    from flock_torchrl.envs import FlockingEnv
+    from flock_torchrl.metrics import episode_metrics
+    from flock_torchrl.policies import OlfatiSaberController
+    from flock_torchrl.trainers.builders import flocking_config
+
+    run_dir = tmp_path / "run"
+    run_cli("flock_torchrl.train", *SMOKE, "env=static", "logger=csv", "train.eval_every=20", f"hydra.run.dir={run_dir}")
+    cfg = OmegaConf.load(run_dir / ".hydra" / "config.yaml")
+    env = FlockingEnv(num_envs=cfg.train.eval_episodes, seed=cfg.train.eval_seed, config=flocking_config(cfg.env))
+    with torch.no_grad():
+        reference = episode_metrics(env.rollout(cfg.env.max_steps, OlfatiSaberController(env.config)), env.config)
+    series = {name: _csv_series(run_dir, name) for name in ("success", "ccbrr", "ccbro", "connectivity")}
+    # the static bar: success >= 0.9, CCBRR <= 0.5, CCBRO <= the controller's on the same episodes, connectivity >= 0.95
+    met = {step: int(series["success"][step] >= 0.9) + int(series["ccbrr"][step] <= 0.5)
+           + int(series["ccbro"][step] <= reference["ccbro"]) + int(series["connectivity"][step] >= 0.95)
+           for step in series["success"]}
+    assert _csv_series(run_dir, "bar_criteria_met") == {step: float(count) for step, count in met.items()}
+    best = torch.load(run_dir / "checkpoints" / "best.pt", weights_only=True)
+    assert met[best["counters"]["episodes"]] == max(met.values())
+    assert best["counters"]["best_eval_score"][0] == max(met.values())
 
 
 def test_tensorboard_tags_are_written(tmp_path):

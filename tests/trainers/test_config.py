@@ -54,8 +54,8 @@ def test_algorithm_picks_its_replay_unless_overridden(compose_config):
 def test_env_yaml_matches_the_simulator_defaults(compose_config):
     # FlockingConfig keeps defaults so the env can be used without Hydra; they must not drift from conf/. The one
     # intended difference: the class keeps obstacle_order="index", the layout of checkpoints older than the key.
-    composed = flocking_config(compose_config("env=static").env)
-    assert composed == FlockingConfig(scenario="static", obstacle_order="nearest")
+    composed = flocking_config(compose_config("env=free").env)  # free trains the tuned reward, the class's default
+    assert composed == FlockingConfig(scenario="free", obstacle_order="nearest")
     assert FlockingConfig().obstacle_order == "index"
 
 
