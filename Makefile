@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup train test test-fast bench lint clean
+.PHONY: setup train test test-fast wheel bench lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,6 +22,10 @@ test: $(STAMP)  ## every test, unit and integration (what CI runs)
 
 test-fast: $(STAMP)  ## unit tests only
 	$(PY) -m pytest -q -m "not integration"
+
+wheel: $(STAMP)  ## build/dist/flock_torchrl-*.whl: the package with conf/ and the pretrained policies inside
+	rm -rf build
+	$(PY) -m pip wheel --quiet --no-deps --no-build-isolation --no-index -w build/dist .
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_env.py

@@ -1,14 +1,39 @@
 """Hydra plumbing shared by the entry points: the schema, the resolvers, the config path."""
 from __future__ import annotations
 
+from importlib import resources
 from pathlib import Path
 
 from omegaconf import OmegaConf
 
 from flock_torchrl.config import register_configs
 
-# conf/ sits next to the package in the repository (installed editable, as the Makefile does).
-CONFIG_PATH = str(Path(__file__).resolve().parent.parent / "conf")
+
+def config_dir() -> Path:
+    """The directory of the Hydra configs: inside the installed package, else the repository's ``conf/``.
+
+    A wheel ships the repository's top-level ``conf/`` as ``flock_torchrl/conf`` (pyproject's package-dir);
+    a checkout or an editable install has no such directory and reads ``conf/`` next to the package.
+
+    Returns:
+        The absolute directory that holds ``config.yaml``.
+
+    Raises:
+        FileNotFoundError: neither location holds ``config.yaml``.
+
+    Examples:
+        >>> (config_dir() / "config.yaml").is_file()
+        True
+    """
+    package = Path(str(resources.files("flock_torchrl"))).resolve()
+    candidates = (package / "conf", package.parent / "conf")
+    for candidate in candidates:
+        if (candidate / "config.yaml").is_file():
+            return candidate
+    raise FileNotFoundError(f"no Hydra config.yaml in {[str(c) for c in candidates]}")
+
+
+CONFIG_PATH = str(config_dir())
 
 
 def _run_dir(resume: str | None, default: str) -> str:
