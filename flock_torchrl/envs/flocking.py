@@ -4,6 +4,7 @@ from __future__ import annotations
 import logging
 from typing import Any
 
+import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
@@ -12,6 +13,7 @@ from torchrl.envs import EnvBase
 from flock_torchrl.envs.config import FlockingConfig
 from flock_torchrl.envs.kernel import Topology, WorldState, geometry, make_stepper, observe
 from flock_torchrl.envs.perception import observation_dim, other_pair_index
+from flock_torchrl.envs.render import draw_frame
 from flock_torchrl.envs.spawn import draw_obstacles, draw_targets, start_positions
 
 logger = logging.getLogger(__name__)
@@ -21,6 +23,10 @@ REWARD_TERM_KEYS = (
     "reward_wall", "reward_speed",
 )
 STATE_KEYS = ("robot_pos", "robot_vel", "obstacle_pos", "obstacle_vel", "target_pos")
+GROUP = "agents"
+RENDER_MODES = ("rgb_array",)
+_STATE_LAYOUT = {"robot_pos": "_pos", "robot_vel": "_vel", "obstacle_pos": "_obstacle_pos",
+                 "obstacle_vel": "_obstacle_vel", "target_pos": "_target"}  # state key -> env-last attribute
 
 
 class FlockingEnv(EnvBase):
@@ -30,6 +36,18 @@ class FlockingEnv(EnvBase):
     agent group ``"agents"`` of shape ``[B, N]``; ``done`` / ``terminated`` / ``truncated`` live at the root
     with shape ``[B, 1]``; episodes end by truncation after ``max_steps`` steps. The true state is reported
     under ``"state"`` and the unweighted reward terms under ``("agents", "info")``.
+
+    It speaks TorchRL's multi-agent dialect as ``torchrl.envs.VmasEnv`` does (:attr:`n_agents`,
+    :attr:`group_map`, :attr:`agent_names`, ``render(mode="rgb_array", env_index=0, agent_index_focus=None)``),
+    so stock multi-agent scripts and ``torchrl.record.PixelRenderTransform`` take it unchanged.
+
+    Actions: ``("agents", "action")`` ``[B, N, 2]`` are forces. The spec's box is ``[-F, F]`` per coordinate
+    with ``F = robot_mass * max_accel``, and the dynamics clip every force to norm ``F`` (eq. (1) with the
+    paper's acceleration clip). A *finite* action outside the box is therefore not rejected: it is scaled down
+    along its own direction to norm ``F``, exactly, whatever its magnitude or dtype (a float64 ``1e39`` or a
+    float32 ``3e38`` gives the full force ``F`` in its direction). A NaN or inf action raises ``ValueError``
+    naming the value, the env and the robot (unless ``validate_actions=False``). :meth:`step` before the first
+    :meth:`reset` raises ``RuntimeError``.
 
     Args:
         num_envs: batch size B.
@@ -41,6 +59,8 @@ class FlockingEnv(EnvBase):
         compile_kernel: run the step's tensor kernel through ``torch.compile`` (faster after a one-off compile of
             several seconds). Not TorchRL's ``compile=True``, which compiles the whole ``EnvBase.step`` and
             breaks its graph at every TensorDict operation.
+        continuous_actions: accepted for drop-in use where ``VmasEnv(..., continuous_actions=True)`` was built;
+            the actions are always continuous forces, so ``False`` raises ``ValueError``.
 
     Examples:
         >>> from flock_torchrl.envs import FlockingEnv
@@ -52,6 +72,10 @@ class FlockingEnv(EnvBase):
         torch.Size([4, 60, 3, 1])
         >>> bool(td["next", "truncated"][:, -1].all())
         True
+        >>> env.n_agents, env.group_map
+        (3, {'agents': ['robot_0', 'robot_1', 'robot_2']})
+        >>> env.render(mode="rgb_array", width=64, height=64).shape
+        (64, 64, 3)
     """
 
     batch_locked = True
@@ -65,10 +89,14 @@ class FlockingEnv(EnvBase):
         config: FlockingConfig | None = None,
         validate_actions: bool = True,
         compile_kernel: bool = False,
+        continuous_actions: bool = True,
         **overrides: Any,
     ) -> None:
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        if continuous_actions is not True:
+            raise ValueError(f"FlockingEnv's actions are continuous forces; continuous_actions={continuous_actions!r}"
+                             " is not supported")
         config = config or FlockingConfig()
         if scenario is not None:
             overrides["scenario"] = scenario
@@ -90,8 +118,25 @@ class FlockingEnv(EnvBase):
         self._starts = start_positions(self.config, self.device, self._dtype)
         self._make_specs()
         self._allocate_state()
+        self._started = False  # set by the first reset that covers every env
         self.rng = torch.Generator(device=self.device)
         self.set_seed(int(torch.empty((), dtype=torch.int64).random_().item()) if seed is None else seed)
+
+    # ------------------------------------------------------------------ multi-agent dialect
+    @property
+    def n_agents(self) -> int:
+        """Number of agents (robots) N in the group ``"agents"``."""
+        return self.n_robots
+
+    @property
+    def agent_names(self) -> list[str]:
+        """``["robot_0", ..., "robot_{N-1}"]``, in the order of the group's agent axis."""
+        return [f"robot_{i}" for i in range(self.n_robots)]
+
+    @property
+    def group_map(self) -> dict[str, list[str]]:
+        """``{"agents": agent_names}``: every robot in the one group ``"agents"``."""
+        return {GROUP: self.agent_names}
 
     # ------------------------------------------------------------------ specs
     def _make_specs(self) -> None:
@@ -155,6 +200,7 @@ class FlockingEnv(EnvBase):
             idx = mask.reshape(self.num_envs).nonzero().squeeze(-1)
         if idx.numel():
             self._respawn(idx)
+        self._started = self._started or idx.numel() == self.num_envs
         flags = torch.zeros(self.num_envs, 1, dtype=torch.bool, device=self.device)
         return self._output(self._observe_current(), flags, flags, reward=None)
 
@@ -183,11 +229,13 @@ class FlockingEnv(EnvBase):
         }
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if not self._started:
+            raise RuntimeError("call reset() before step(): FlockingEnv has no episode to step yet")
         action = tensordict.get(("agents", "action"))
         self._check_action(action)
         self._pos, self._vel, obstacle_pos, obstacle_vel, observation, reward, self._info = self._stepper(
             self._pos, self._vel, self._obstacle_pos, self._obstacle_vel, self._target,
-            action.to(self._dtype).permute(1, 2, 0),
+            self._bounded_action(action).permute(1, 2, 0),
         )
         if self.config.dynamic_obstacles and self.n_obstacles:
             self._obstacle_pos, self._obstacle_vel = obstacle_pos, obstacle_vel
@@ -208,10 +256,28 @@ class FlockingEnv(EnvBase):
         expected = (self.num_envs, self.n_robots, 2)
         if tuple(action.shape) != expected:
             raise ValueError(f"action ('agents', 'action') must have shape {list(expected)}, got {list(action.shape)}")
-        if self.validate_actions:
-            if not bool(torch.isfinite(action).all()):
-                bad = (~torch.isfinite(action).flatten(1).all(1)).nonzero().squeeze(-1).tolist()
-                raise ValueError(f"non-finite (NaN or inf) action in env(s) {bad}")
+        if self.validate_actions and not bool(torch.isfinite(action).all()):
+            bad = ~torch.isfinite(action)
+            env, robot, coord = bad.nonzero()[0].tolist()
+            envs = bad.flatten(1).any(1).nonzero().squeeze(-1).tolist()
+            raise ValueError(
+                f"non-finite (NaN or inf) action {action[env, robot, coord].item()} for robot {robot} "
+                f"in env {env}; affected env(s) {envs}"
+            )
+
+    def _bounded_action(self, action: torch.Tensor) -> torch.Tensor:
+        """The action in the simulator's dtype, each force scaled down along its direction into the box.
+
+        Forces whose largest coordinate exceeds ``F`` are divided by ``max|coordinate| / F`` before the cast, so
+        no value overflows the simulator's dtype (a float64 ``1e39``) and the norm clip never overflows
+        (a float32 ``3e38``). In-box forces are divided by exactly 1 and pass unchanged. The dynamics then
+        clip the norm to ``F``, which gives the force of norm ``F`` in the action's direction.
+        """
+        if not action.is_floating_point():
+            action = action.to(self._dtype)
+        force = self.config.max_force
+        excess = action.abs().amax(-1, keepdim=True).clamp_min(force) / force
+        return (action / excess).to(self._dtype)
 
     def _output(
         self,
@@ -238,13 +304,60 @@ class FlockingEnv(EnvBase):
         }
         return TensorDict(source, batch_size=(b,), device=self.device)
 
+    # ------------------------------------------------------------------ rendering
+    def render(
+        self,
+        mode: str = "rgb_array",
+        env_index: int = 0,
+        agent_index_focus: int | None = None,
+        width: int | None = None,
+        height: int | None = None,
+    ) -> np.ndarray:
+        """An ``[height, width, 3]`` uint8 RGB frame of arena ``env_index`` in its current state (headless).
+
+        Drawn with numpy by :func:`~flock_torchrl.envs.render.draw_frame`: walls, the target disk and ρ_g,
+        obstacles and their ρ_o circle, communication links (‖p_i − p_j‖ ≤ ρ_c) and the robots. The
+        signature is ``VmasEnv.render``'s, so ``torchrl.record.PixelRenderTransform(mode="rgb_array")`` and
+        stock rendering callbacks take it unchanged.
+
+        Args:
+            mode: only ``"rgb_array"`` (there is no window to draw in).
+            env_index: which arena of the batch.
+            agent_index_focus: ``None`` shows the whole arena; a robot index centres the view on that robot.
+            width: frame width in pixels (default :class:`~flock_torchrl.envs.render.FrameStyle`'s).
+            height: frame height in pixels (same default source).
+
+        Examples:
+            >>> env = FlockingEnv(num_envs=2, scenario="static", seed=0)
+            >>> _ = env.reset()
+            >>> frame = env.render(env_index=1, width=96, height=80)
+            >>> frame.shape, frame.dtype
+            ((80, 96, 3), dtype('uint8'))
+        """
+        if mode not in RENDER_MODES:
+            raise ValueError(f"unsupported render mode {mode!r}; FlockingEnv renders only {list(RENDER_MODES)}")
+        if not isinstance(env_index, int) or not 0 <= env_index < self.num_envs:
+            raise ValueError(f"env_index {env_index!r} out of range for a batch of {self.num_envs} envs")
+        if agent_index_focus is not None and (
+            not isinstance(agent_index_focus, int) or not 0 <= agent_index_focus < self.n_robots
+        ):
+            raise ValueError(f"agent_index_focus {agent_index_focus!r} out of range for {self.n_robots} agents")
+        if not self._started:
+            raise RuntimeError("call reset() before render(): FlockingEnv has no episode to draw yet")
+        robots, obstacles, target = (
+            tensor[..., env_index].detach().to("cpu", torch.float64).numpy()
+            for tensor in (self._pos, self._obstacle_pos, self._target)
+        )
+        return draw_frame(robots, obstacles, target[0], self.config, width, height, agent_index_focus)
+
     # ------------------------------------------------------------------ public state access
     def set_state(self, **state: torch.Tensor) -> TensorDictBase:
         """Overwrites parts of the true state and returns the resulting observation tensordict.
 
         Keys are those of ``("state", ...)``: ``robot_pos`` / ``robot_vel`` ``[B, N, 2]``, ``obstacle_pos`` /
         ``obstacle_vel`` ``[B, M, 2]``, ``target_pos`` ``[B, 2]``, ``step_count`` ``[B, 1]``. Useful to replay a
-        recorded state, to build hand-made test cases, or to start episodes from a custom formation.
+        recorded state, to build hand-made test cases, or to start episodes from a custom formation. A NaN or
+        inf value raises ``ValueError`` naming the key.
 
         Examples:
             >>> env = FlockingEnv(num_envs=1, scenario="free", seed=0)
@@ -253,25 +366,39 @@ class FlockingEnv(EnvBase):
             >>> td["state", "robot_pos"][0, 1].tolist()
             [0.10000000149011612, 0.0]
         """
-        layout = {"robot_pos": "_pos", "robot_vel": "_vel", "obstacle_pos": "_obstacle_pos",
-                  "obstacle_vel": "_obstacle_vel", "target_pos": "_target"}
-        for key, value in state.items():
+        converted = {key: self._converted_state(key, value) for key, value in state.items()}
+        for key, value in converted.items():  # assigned only once every key has passed its checks
             if key == "step_count":
-                self._steps = value.to(device=self.device, dtype=torch.int64).reshape(self.num_envs, 1).clone()
-                continue
-            if key not in layout:
-                raise KeyError(f"unknown state key {key!r}; expected one of {sorted([*layout, 'step_count'])}")
-            current = getattr(self, layout[key])
-            value = torch.as_tensor(value, device=self.device, dtype=self._dtype)
-            if key == "target_pos":
-                value = value.unsqueeze(1)
-            expected = (self.num_envs, current.shape[0], 2)
-            if tuple(value.shape) != expected:
-                raise ValueError(f"state {key!r} must have shape {list(expected)}, got {list(value.shape)}")
-            setattr(self, layout[key], value.permute(1, 2, 0).contiguous())
+                self._steps = value
+            else:
+                setattr(self, _STATE_LAYOUT[key], value)
         self._refresh_public_world()
         flags = torch.zeros(self.num_envs, 1, dtype=torch.bool, device=self.device)
         return self._output(self._observe_current(), flags, flags, reward=None)
+
+    def _converted_state(self, key: str, value: Any) -> torch.Tensor:
+        """One ``set_state`` entry checked (key, finiteness after the cast, shape) in the internal layout."""
+        if key == "step_count":
+            value = torch.as_tensor(value, device=self.device)
+            _check_finite(key, value)
+            return value.to(torch.int64).reshape(self.num_envs, 1).clone()
+        if key not in _STATE_LAYOUT:
+            raise KeyError(f"unknown state key {key!r}; expected one of {sorted([*_STATE_LAYOUT, 'step_count'])}")
+        value = torch.as_tensor(value, device=self.device, dtype=self._dtype)
+        _check_finite(key, value)  # after the cast: a float64 1e39 becomes inf here
+        if key == "target_pos":
+            value = value.unsqueeze(1)
+        expected = (self.num_envs, getattr(self, _STATE_LAYOUT[key]).shape[0], 2)
+        if tuple(value.shape) != expected:
+            raise ValueError(f"state {key!r} must have shape {list(expected)}, got {list(value.shape)}")
+        return value.permute(1, 2, 0).contiguous()
+
+
+def _check_finite(key: str, value: torch.Tensor) -> None:
+    """Raises ``ValueError`` naming ``key`` and the first bad value if ``value`` holds a NaN or inf."""
+    if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+        first = value.reshape(-1)[~torch.isfinite(value.reshape(-1))][0].item()
+        raise ValueError(f"state {key!r} must be finite, got {first}")
 
 
 def _public(env_last: torch.Tensor) -> torch.Tensor:

@@ -8,46 +8,81 @@ import numpy as np
 import torch
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
-from tensordict import TensorDict
+from tensordict import TensorDictBase
 
-from flock_torchrl.envs.flocking import REWARD_TERM_KEYS, FlockingEnv
+from flock_torchrl.envs.config import FlockingConfig
+from flock_torchrl.envs.flocking import RENDER_MODES, REWARD_TERM_KEYS, FlockingEnv
+
+# The flat state's blocks, in order: the ("state", ...) entries of FlockingEnv.
+STATE_LAYOUT = ("robot_pos", "robot_vel", "obstacle_pos", "obstacle_vel", "target_pos", "step_count")
+# float32 rounding of a norm clip can leave a speed a few ulps above its limit; the state box allows for it.
+_ROUNDING_SLACK = 4 * float(np.finfo(np.float32).eps)
 
 
 class FlockingParallelEnv(ParallelEnv):
     """The flocking task as a PettingZoo parallel environment with agents ``robot_0 .. robot_{N-1}``.
 
     It drives a one-env :class:`FlockingEnv`, so both APIs share every line of the simulation. Episodes end
-    by truncation after ``max_steps`` steps; ``infos[agent]`` holds the unweighted reward terms.
+    by truncation after ``max_steps`` steps.
+
+    * ``infos[agent]`` holds the agent's unweighted reward terms (the keys of
+      :data:`~flock_torchrl.envs.REWARD_TERM_KEYS`, as in ``("next", "agents", "info", ...)``) at every step,
+      and the same keys with zeros at :meth:`reset`, so a wrapper that reads its spec from the reset infos
+      (TorchRL's ``PettingZooWrapper``) sees every term.
+    * :meth:`state` is the true state, the ``("state", ...)`` entries of the TorchRL env flattened in the
+      order of :data:`STATE_LAYOUT` into one float32 vector; :attr:`state_space` is its Box.
+    * Actions are handled exactly as :class:`FlockingEnv` handles them, by the same code: a finite action
+      outside the Box ``[-F, F]^2`` is scaled down along its direction to the force of norm ``F``; a NaN or inf
+      action raises ``ValueError`` naming the value. Actions keep their dtype up to the simulator (a float64
+      ``1e39`` is clipped, not turned into inf by a float32 cast).
+    * ``render_mode="rgb_array"``: :meth:`render` returns the frame :meth:`FlockingEnv.render` draws.
 
     Args:
         scenario: ``"free"``, ``"static"`` or ``"dynamic"``.
         seed: default seed for the first :meth:`reset`.
         device: torch device of the underlying simulator.
+        render_mode: ``None`` or ``"rgb_array"``.
         **overrides: any :class:`~flock_torchrl.envs.FlockingConfig` field, e.g. ``n_robots=5``.
 
     Examples:
         >>> from flock_torchrl.envs import FlockingParallelEnv
-        >>> env = FlockingParallelEnv(scenario="static", seed=0)
+        >>> env = FlockingParallelEnv(scenario="static", seed=0, render_mode="rgb_array")
         >>> obs, infos = env.reset()
         >>> sorted(obs)
         ['robot_0', 'robot_1', 'robot_2']
+        >>> infos["robot_0"]["reward_goal"]
+        0.0
         >>> actions = {agent: env.action_space(agent).sample() for agent in env.agents}
         >>> obs, rewards, terminations, truncations, infos = env.step(actions)
+        >>> env.state().shape == env.state_space.shape
+        True
+        >>> env.render().shape
+        (320, 320, 3)
     """
 
-    metadata = {"name": "flocking_v0", "render_modes": [], "is_parallelizable": True}
+    metadata = {"name": "flocking_v0", "render_modes": list(RENDER_MODES), "is_parallelizable": True}
 
-    def __init__(self, scenario: str = "static", seed: int | None = None, device: str = "cpu", **overrides: Any):
+    def __init__(
+        self,
+        scenario: str = "static",
+        seed: int | None = None,
+        device: str = "cpu",
+        render_mode: str | None = None,
+        **overrides: Any,
+    ) -> None:
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"unsupported render_mode {render_mode!r}; expected None or one of {list(RENDER_MODES)}")
         self._env = FlockingEnv(num_envs=1, scenario=scenario, seed=seed, device=device, **overrides)
         self.config = self._env.config
-        self.possible_agents = [f"robot_{i}" for i in range(self.config.n_robots)]
+        self.possible_agents = self._env.agent_names
         self.agents: list[str] = []
-        self.render_mode = None
+        self.render_mode = render_mode
         obs_dim = self._env.observation_spec["agents", "observation"].shape[-1]
         force = self.config.max_force
         self._observation_space = spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float32)
         self._action_space = spaces.Box(-force, force, shape=(2,), dtype=np.float32)
-        self._td: TensorDict | None = None
+        self.state_space = _state_box(self.config)
+        self._td: TensorDictBase | None = None
 
     @functools.lru_cache(maxsize=None)
     def observation_space(self, agent: str) -> spaces.Box:
@@ -59,27 +94,30 @@ class FlockingParallelEnv(ParallelEnv):
 
     @property
     def state_tensors(self) -> dict[str, torch.Tensor]:
-        """The true state of the arena (``[N, 2]`` robots, ``[M, 2]`` obstacles, ``[2]`` target)."""
-        if self._td is None:
-            raise RuntimeError("call reset() before reading the state")
-        return {key: value[0] for key, value in self._td["state"].items()}
+        """The true state of the arena (``[N, 2]`` robots, ``[M, 2]`` obstacles, ``[2]`` target, ``[1]`` step)."""
+        return {key: value[0] for key, value in self._current()["state"].items()}
+
+    def state(self) -> np.ndarray:
+        """The true state as one float32 vector: the :data:`STATE_LAYOUT` blocks, each flattened, concatenated."""
+        state = self._current()["state"]
+        return np.concatenate(
+            [state[key][0].detach().cpu().numpy().astype(np.float32).reshape(-1) for key in STATE_LAYOUT]
+        )
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         if seed is not None:
             self._env.set_seed(seed)
         self._td = self._env.reset()
         self.agents = list(self.possible_agents)
-        observations = self._per_agent(self._td["agents", "observation"][0])
-        return observations, {agent: {} for agent in self.agents}
+        return self._per_agent(self._td["agents", "observation"][0]), self._infos(self._td)
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         if not self.agents:
-            raise RuntimeError("step() called on a finished episode; call reset()")
+            raise RuntimeError("step() called without a running episode; call reset()")
         missing = set(self.agents) - set(actions)
         if missing:
             raise ValueError(f"missing actions for agents {sorted(missing)}")
-        stacked = np.stack([np.asarray(actions[agent], dtype=np.float32).reshape(2) for agent in self.agents])
-        action = torch.as_tensor(stacked, device=self._env.device).unsqueeze(0)
+        action = torch.stack([self._agent_action(agent, actions[agent]) for agent in self.agents]).unsqueeze(0)
         td = self._td.clone(False).set(("agents", "action"), action)
         out = self._env.step(td)["next"]
         self._td = out
@@ -87,21 +125,56 @@ class FlockingParallelEnv(ParallelEnv):
         rewards = {a: float(r) for a, r in zip(self.agents, out["agents", "reward"][0, :, 0].tolist())}
         terminated = bool(out["terminated"].item())
         truncated = bool(out["truncated"].item())
-        info_terms = {key: out["agents", "info", key][0, :, 0].tolist() for key in REWARD_TERM_KEYS}
-        infos = {a: {key: values[i] for key, values in info_terms.items()} for i, a in enumerate(self.agents)}
+        infos = self._infos(out)
         terminations = {agent: terminated for agent in self.agents}
         truncations = {agent: truncated for agent in self.agents}
         if terminated or truncated:
             self.agents = []
         return observations, rewards, terminations, truncations, infos
 
+    def render(self) -> np.ndarray | None:
+        """The current frame (``render_mode="rgb_array"``), the one :meth:`FlockingEnv.render` draws; else ``None``."""
+        if self.render_mode is None:
+            return None
+        self._current()
+        return self._env.render(mode=self.render_mode)
+
+    def close(self) -> None:
+        self._td = None
+
+    # ------------------------------------------------------------------ helpers
+    def _current(self) -> TensorDictBase:
+        if self._td is None:
+            raise RuntimeError("call reset() before reading the state")
+        return self._td
+
+    def _agent_action(self, agent: str, value: Any) -> torch.Tensor:
+        array = np.asarray(value)
+        if array.size != 2 or not np.issubdtype(array.dtype, np.number):
+            raise ValueError(f"action of {agent} must be 2 numbers (a force), got {value!r}")
+        return torch.as_tensor(array.reshape(2), device=self._env.device)
+
+    def _infos(self, td: TensorDictBase) -> dict[str, dict[str, float]]:
+        terms = {key: td["agents", "info", key][0, :, 0].tolist() for key in REWARD_TERM_KEYS}
+        return {agent: {key: values[i] for key, values in terms.items()} for i, agent in enumerate(self.agents)}
+
     def _per_agent(self, observation: torch.Tensor) -> dict[str, np.ndarray]:
         array = observation.detach().cpu().numpy().astype(np.float32)
         return {agent: array[i] for i, agent in enumerate(self.possible_agents)}
 
-    def render(self) -> None:
-        """No live rendering: use :func:`flock_torchrl.plotting` on a rollout instead."""
-        return None
 
-    def close(self) -> None:
-        self._td = None
+def _state_box(config: FlockingConfig) -> spaces.Box:
+    """Bounds of :meth:`FlockingParallelEnv.state`: arena walls, speed limits and the episode length."""
+    n, m, half = config.n_robots, config.num_obstacles, config.arena_half_size
+    blocks = {
+        "robot_pos": (2 * n, half),
+        "robot_vel": (2 * n, config.max_speed * (1 + _ROUNDING_SLACK)),
+        "obstacle_pos": (2 * m, half),
+        "obstacle_vel": (2 * m, config.obstacle_max_speed),
+        "target_pos": (2, half),
+    }
+    high = np.concatenate([np.full(size, bound, dtype=np.float32) for size, bound in blocks.values()])
+    low = -high
+    low = np.concatenate([low, np.zeros(1, dtype=np.float32)])
+    high = np.concatenate([high, np.full(1, config.max_steps, dtype=np.float32)])
+    return spaces.Box(low, high, dtype=np.float32)

@@ -3,6 +3,7 @@ import math
 
 import pytest
 import torch
+from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from flock_torchrl.envs import REWARD_TERM_KEYS, FlockingConfig, FlockingEnv, RewardConfig
@@ -519,3 +520,100 @@ def test_from_dict_names_an_unknown_key():
         FlockingConfig.from_dict({"scenario": "free", "reward": {"w_gaol": 1.0}})
     with pytest.raises(ValueError, match=r"unknown env config key\(s\) \['n_robot'\]"):
         FlockingConfig.from_dict({"scenario": "free", "n_robot": 3})
+
+
+def test_multi_agent_dialect_matches_vmas_env():
+    env = FlockingEnv(num_envs=2, scenario="free", seed=0, n_robots=4)
+    assert env.n_agents == 4
+    assert env.agent_names == ["robot_0", "robot_1", "robot_2", "robot_3"]
+    assert env.group_map == {"agents": ["robot_0", "robot_1", "robot_2", "robot_3"]}
+    assert env.full_action_spec_unbatched["agents", "action"].shape == (4, 2)
+
+
+def test_continuous_actions_keyword_is_accepted_and_false_is_refused():
+    assert FlockingEnv(num_envs=1, scenario="free", continuous_actions=True).n_agents == 3
+    with pytest.raises(ValueError, match="continuous_actions=False"):
+        FlockingEnv(num_envs=1, scenario="free", continuous_actions=False)
+
+
+def test_step_before_reset_raises():
+    env = FlockingEnv(num_envs=2, scenario="free", seed=0)
+    with pytest.raises(RuntimeError, match=r"call reset\(\) before step\(\)"):
+        env.rand_step()
+
+
+def test_partial_first_reset_still_counts_as_not_started():
+    env = FlockingEnv(num_envs=2, scenario="free", seed=0)
+    env.reset(TensorDict({"_reset": torch.tensor([[True], [False]])}, batch_size=[2]))
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.rand_step()
+    env.reset()
+    env.rand_step()
+
+
+def _one_robot_at_rest() -> FlockingEnv:
+    env = FlockingEnv(num_envs=1, scenario="free", seed=0, n_robots=1)
+    env.reset()
+    env.set_state(robot_pos=torch.tensor([[[0.0, 0.0]]]), robot_vel=torch.zeros(1, 1, 2))
+    return env
+
+
+def test_float64_action_beyond_float32_range_is_clipped_not_nan():
+    env = _one_robot_at_rest()
+    # 1e39 is finite in float64 but inf in float32: it must become the full force F = 2 along (3, 4) / 5.
+    out = step_with(env, torch.tensor([[[3e39, 4e39]]], dtype=torch.float64))
+    vel = out["state", "robot_vel"][0, 0]
+    assert torch.isfinite(out["agents", "observation"]).all()
+    torch.testing.assert_close(vel, torch.tensor([2.0 * 0.6, 2.0 * 0.8]) * 0.1)  # F/m * dt along (0.6, 0.8)
+
+
+@pytest.mark.parametrize("force", [2.5e38, 3.4e38])
+def test_huge_float32_force_gives_the_full_clipped_force(force):
+    env = _one_robot_at_rest()
+    # the norm of (force, force) overflows float32; the clip must still give norm F = 2 along (1, 1) / sqrt(2)
+    out = step_with(env, torch.tensor([[[force, force]]]))
+    expected = 2.0 / math.sqrt(2.0) * 0.1
+    torch.testing.assert_close(out["state", "robot_vel"][0, 0], torch.tensor([expected, expected]))
+
+
+def test_in_box_actions_pass_unchanged():
+    env = _one_robot_at_rest()
+    out = step_with(env, torch.tensor([[[0.3, -1.1]]]))  # |a| < 2: no clip, v = a * dt
+    torch.testing.assert_close(out["state", "robot_vel"][0, 0], torch.tensor([0.03, -0.11]))
+
+
+def test_non_finite_action_error_names_the_value_and_robot():
+    env = FlockingEnv(num_envs=2, scenario="free", seed=0)
+    td = env.reset()
+    action = torch.zeros(2, 3, 2)
+    action[1, 2, 1] = float("-inf")
+    td["agents", "action"] = action
+    with pytest.raises(ValueError, match=r"action -inf for robot 2 in env 1"):
+        env.step(td)
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+@pytest.mark.parametrize("key, shape", [("robot_pos", (1, 3, 2)), ("obstacle_vel", (1, 5, 2)), ("target_pos", (1, 2))])
+def test_set_state_rejects_non_finite_values_naming_the_key(key, shape, bad):
+    env = FlockingEnv(num_envs=1, scenario="static", seed=0)
+    env.reset()
+    before = env.set_state()["state", "robot_vel"]
+    value = torch.zeros(shape)
+    value.view(-1)[1] = bad
+    with pytest.raises(ValueError, match=rf"state '{key}' must be finite, got {bad}"):
+        env.set_state(robot_vel=torch.full((1, 3, 2), 0.1), **{key: value})
+    assert torch.equal(env.set_state()["state", "robot_vel"], before)  # the valid key was not assigned either
+
+
+def test_set_state_rejects_a_float64_value_that_overflows_float32():
+    env = FlockingEnv(num_envs=1, scenario="free", seed=0, n_robots=1)
+    env.reset()
+    with pytest.raises(ValueError, match="state 'robot_vel' must be finite, got inf"):
+        env.set_state(robot_vel=torch.tensor([[[1e39, 0.0]]], dtype=torch.float64))
+
+
+def test_set_state_rejects_a_nan_step_count():
+    env = FlockingEnv(num_envs=1, scenario="free", seed=0)
+    env.reset()
+    with pytest.raises(ValueError, match="state 'step_count' must be finite, got nan"):
+        env.set_state(step_count=torch.tensor([[float("nan")]]))
