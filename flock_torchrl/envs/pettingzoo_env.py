@@ -150,7 +150,8 @@ class FlockingParallelEnv(ParallelEnv):
 
     def _agent_action(self, agent: str, value: Any) -> torch.Tensor:
         array = np.asarray(value)
-        if array.size != 2 or not np.issubdtype(array.dtype, np.number):
+        real = np.issubdtype(array.dtype, np.integer) or np.issubdtype(array.dtype, np.floating)
+        if array.size != 2 or not real:
             raise ValueError(f"action of {agent} must be 2 numbers (a force), got {value!r}")
         return torch.as_tensor(array.reshape(2), device=self._env.device)
 
@@ -173,8 +174,7 @@ def _state_box(config: FlockingConfig) -> spaces.Box:
         "obstacle_vel": (2 * m, config.obstacle_max_speed),
         "target_pos": (2, half),
     }
-    high = np.concatenate([np.full(size, bound, dtype=np.float32) for size, bound in blocks.values()])
-    low = -high
-    low = np.concatenate([low, np.zeros(1, dtype=np.float32)])
+    high = np.concatenate([np.full(*blocks[key], dtype=np.float32) for key in STATE_LAYOUT if key in blocks])
+    low = np.concatenate([-high, np.zeros(1, dtype=np.float32)])  # step_count, the last block, is in [0, max_steps]
     high = np.concatenate([high, np.full(1, config.max_steps, dtype=np.float32)])
     return spaces.Box(low, high, dtype=np.float32)

@@ -113,7 +113,8 @@ def test_multi_agent_dialect_as_stock_scripts_use_it():
         in_keys=[("agents", "param")],
         out_keys=[env.action_key],
         distribution_class=TanhDelta,
-        distribution_kwargs={"low": action_spec[env.action_key].space.low, "high": action_spec[env.action_key].space.high},
+        distribution_kwargs={"low": action_spec[env.action_key].space.low,
+                             "high": action_spec[env.action_key].space.high},
         return_log_prob=False,
     )
     assert list(env.group_map) == ["agents"] and len(env.group_map["agents"]) == env.n_agents
