@@ -1,6 +1,6 @@
-"""Shared by the diagnostic benchmarks (`violation_timeline.py`, `obstacle_contacts.py`): the policies named as
-``LABEL=CHECKPOINT`` on their command lines, each on fresh episodes of the env it was trained in, then the
-Olfati-Saber controller on the same episodes."""
+"""Policies on shared episodes, for the diagnostics that compare them: the policies named ``LABEL=CHECKPOINT`` on
+their command lines, each on fresh episodes of the env it was trained in, then the Olfati-Saber controller on the
+same episodes."""
 from __future__ import annotations
 
 from collections.abc import Iterator
@@ -13,9 +13,16 @@ from flock_torchrl.evaluate import baseline_policy, load_policy, resolve_checkpo
 from flock_torchrl.trainers.builders import make_env
 from flock_torchrl.trainers.checkpoint import load_checkpoint
 
+__all__ = ["split_label", "policies_on_episodes"]
+
 
 def split_label(item: str) -> tuple[str, str]:
-    """``"LABEL=CHECKPOINT"`` -> ``(label, checkpoint)``; a ``ValueError`` names an item without ``=``."""
+    """``"LABEL=CHECKPOINT"`` -> ``(label, checkpoint)``; a ``ValueError`` names an item without ``=``.
+
+    Examples:
+        >>> split_label("shipped=pretrained:static_per_maddpg")
+        ('shipped', 'pretrained:static_per_maddpg')
+    """
     label, sep, checkpoint = item.partition("=")
     if not sep:
         raise ValueError(f"expected LABEL=CHECKPOINT, got {item!r}")
@@ -26,7 +33,14 @@ def policies_on_episodes(
     labelled: list[tuple[str, str]], episodes: int, seed: int
 ) -> Iterator[tuple[str, TensorDictModuleBase, FlockingEnv]]:
     """``(label, policy, env)`` for each ``(label, checkpoint)``, with ``episodes`` envs of seed ``seed``, and
-    last ``("Olfati-Saber", controller, env)`` on the last checkpoint's env, reseeded to the same episodes."""
+    last ``("Olfati-Saber", controller, env)`` on the last checkpoint's env, reseeded to the same episodes.
+
+    Examples:
+        >>> [label for label, _, _ in policies_on_episodes([("shipped", "pretrained:free_per_maddpg")], 2, 0)]
+        ['shipped', 'Olfati-Saber']
+    """
+    if not labelled:
+        raise ValueError("policies_on_episodes needs at least one (label, checkpoint), got none")
     env = None
     for label, checkpoint in labelled:
         payload = load_checkpoint(resolve_checkpoint(checkpoint))

@@ -1,16 +1,19 @@
-"""The violation timeline benchmark runs end to end on a few episodes, and its curves add up to the metrics."""
+"""The violation timeline diagnostic runs end to end on a few episodes, and its curves add up to the metrics."""
 from __future__ import annotations
 
 import json
 
 import pytest
 
+from flock_torchrl.analysis import violation_timeline
 
-def test_timeline_curves_sum_to_the_episode_metrics(tmp_path, load_benchmark):
+
+def test_timeline_curves_sum_to_the_episode_metrics(tmp_path):
     from flock_torchrl.evaluate import evaluate_checkpoint
 
     out = tmp_path / "violations.png"
-    assert load_benchmark("violation_timeline").main(["shipped=pretrained:static_per_maddpg", "--episodes", "16", "--seed", "5", "--out", str(out)]) == 0
+    assert violation_timeline.main(["shipped=pretrained:static_per_maddpg", "--episodes", "16", "--seed", "5",
+                                    "--out", str(out)]) == 0
     curves = json.loads(out.with_suffix(".json").read_text())["curves"]
     assert out.stat().st_size > 0 and set(curves) == {"shipped", "Olfati-Saber"}
     metrics = evaluate_checkpoint("pretrained:static_per_maddpg", 16, 5)

@@ -1,4 +1,4 @@
-"""The checkpoint-curve benchmark evaluates every kept checkpoint at the requested spacing, per group of runs."""
+"""The checkpoint-curve diagnostic evaluates every kept checkpoint at the requested spacing, per group of runs."""
 from __future__ import annotations
 
 import json
@@ -6,6 +6,7 @@ import shutil
 
 import pytest
 
+from flock_torchrl.analysis import checkpoint_curves
 from flock_torchrl.evaluate import resolve_checkpoint
 
 
@@ -16,14 +17,14 @@ def _fake_run(root, name, files):
     return root / name
 
 
-def test_curves_follow_the_checkpoints_and_group_by_label(tmp_path, load_benchmark):
+def test_curves_follow_the_checkpoints_and_group_by_label(tmp_path):
     from flock_torchrl.evaluate import evaluate_checkpoint
 
     a = _fake_run(tmp_path, "a", [(2000, "pretrained:static_maddpg"), (3000, "pretrained:static_maddpg"),
                                   (4000, "pretrained:static_per_maddpg")])
     b = _fake_run(tmp_path, "b", [(2000, "pretrained:static_per_maddpg"), (4000, "pretrained:static_maddpg")])
     out = tmp_path / "curves.png"
-    assert load_benchmark("checkpoint_curves").main(
+    assert checkpoint_curves.main(
         [f"setting={a}", f"setting={b}", "--every", "2000", "--episodes", "8", "--seed", "5", "--out", str(out)]) == 0
     assert out.is_file()
     result = json.loads(out.with_suffix(".json").read_text())
@@ -34,7 +35,7 @@ def test_curves_follow_the_checkpoints_and_group_by_label(tmp_path, load_benchma
     assert set(result["olfati_saber"]) == {"static"}
 
 
-def test_a_run_without_checkpoints_is_named(tmp_path, load_benchmark):
+def test_a_run_without_checkpoints_is_named(tmp_path):
     (tmp_path / "empty" / "checkpoints").mkdir(parents=True)
     with pytest.raises(FileNotFoundError, match="empty"):
-        load_benchmark("checkpoint_curves").main([f"x={tmp_path / 'empty'}", "--out", str(tmp_path / "c.png")])
+        checkpoint_curves.main([f"x={tmp_path / 'empty'}", "--out", str(tmp_path / "c.png")])

@@ -13,8 +13,9 @@ Writes a four-panel figure and the curves as JSON.
 
 Usage::
 
-    python benchmarks/violation_timeline.py paper=runs/paper_reward/static_per_maddpg_s0/checkpoints/last.pt \\
-        margins=pretrained:static_per_maddpg --out docs/figures/violations_static.png
+    python -m flock_torchrl.analysis.violation_timeline \\
+        paper=runs/paper_reward/static_per_maddpg_s0/checkpoints/last.pt margins=pretrained:static_per_maddpg \\
+        --out docs/figures/violations_static.png
 """
 from __future__ import annotations
 
@@ -26,14 +27,15 @@ from pathlib import Path
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from tensordict.nn import TensorDictModuleBase
+
+from flock_torchrl.analysis.episodes import policies_on_episodes, split_label
+from flock_torchrl.envs import FlockingEnv
 from flock_torchrl.metrics import is_connected, pairwise_distances
 from flock_torchrl.metrics.graph import upper_pairs
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling helper, also when loaded by path
-from policy_episodes import policies_on_episodes, split_label  # noqa: E402
 
-
-def timeline(policy, env) -> dict[str, list[float]]:
+def timeline(policy: TensorDictModuleBase, env: FlockingEnv) -> dict[str, list[float]]:
     """Per-step means over the episodes of the four quantities in the module docstring."""
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         rollout = env.rollout(env.config.max_steps, policy, break_when_any_done=False)
@@ -49,6 +51,7 @@ def timeline(policy, env) -> dict[str, list[float]]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command line (see the module docstring); returns the exit status."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("policies", nargs="+", metavar="LABEL=CHECKPOINT")
     parser.add_argument("--episodes", type=int, default=300)
@@ -74,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def plot(curves: dict[str, dict[str, list[float]]], out: Path, scenario: str) -> None:
+    """The four curves of every policy, one panel each, saved to ``out``."""
     import matplotlib
 
     matplotlib.use("Agg")

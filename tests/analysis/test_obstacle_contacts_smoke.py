@@ -5,13 +5,15 @@ import json
 
 import pytest
 
+from flock_torchrl.analysis import obstacle_contacts
 
-def test_contact_splits_add_up_to_ccbro(tmp_path, load_benchmark):
+
+def test_contact_splits_add_up_to_ccbro(tmp_path):
     from flock_torchrl.evaluate import evaluate_checkpoint
 
     out = tmp_path / "contacts.json"
-    assert load_benchmark("obstacle_contacts").main(["shipped=pretrained:dynamic_per_maddpg", "--episodes", "32", "--seed", "5",
-                           "--out", str(out)]) == 0
+    assert obstacle_contacts.main(["shipped=pretrained:dynamic_per_maddpg", "--episodes", "32", "--seed", "5",
+                                   "--out", str(out)]) == 0
     rows = json.loads(out.read_text())["rows"]
     assert set(rows) == {"shipped", "Olfati-Saber"}
     for row in rows.values():

@@ -1,15 +1,17 @@
-"""Issue 5's quality bar for the shipped PER-MADDPG policies, checked on fresh episodes.
+"""The quality bar for the shipped PER-MADDPG policies, checked on fresh episodes.
 
 For each scenario, ``checkpoint=pretrained:<scenario>_per_maddpg`` and the Olfati-Saber controller fly the
-same episodes (``flock-eval``'s own evaluation loop: ``eval.seed`` 123, never used in training). The bar:
+same episodes (``flock-eval``'s own evaluation loop: ``eval.seed`` 123, never used in training). The bar
+(:class:`flock_torchrl.metrics.QualityBar`):
 
 * success ≥ 0.95 (free), ≥ 0.90 (static), ≥ 0.85 (dynamic);
 * CCBRR ≤ 0.5 robot-pair-steps per episode;
 * CCBRO no higher than the Olfati-Saber controller's on the same episodes;
 * connectivity ≥ 0.95.
 
-Prints a Markdown table with a pass/fail cell per criterion and writes ``benchmarks/results/quality_bar.json``.
-A checkpoint other than the shipped one can be checked with ``--checkpoint SCENARIO=PATH``.
+Prints a Markdown table with a pass/fail cell per criterion and writes ``benchmarks/results/quality_bar.json``
+(below the working directory). A checkpoint other than the shipped one can be checked with
+``--checkpoint SCENARIO=PATH``.
 
 ``--sets K`` then repeats the check on K more fresh sets of as many episodes (env seeds ``--sets-seed`` onwards,
 used nowhere else): how often each criterion holds on other episodes than the test ones, and the learned CCBRO
@@ -17,9 +19,9 @@ minus the controller's, mean and standard deviation over the sets.
 
 Usage::
 
-    python benchmarks/quality_bar.py                          # 300 episodes, seed 123
-    python benchmarks/quality_bar.py --checkpoint free=runs/x/checkpoints/best.pt --out /tmp/q.json
-    python benchmarks/quality_bar.py --sets 10                # and 10 more sets of 300 (seeds 7001-7010)
+    python -m flock_torchrl.analysis.bar_report                  # 300 episodes, seed 123
+    python -m flock_torchrl.analysis.bar_report --checkpoint free=runs/x/checkpoints/best.pt --out /tmp/q.json
+    python -m flock_torchrl.analysis.bar_report --sets 10        # and 10 more sets of 300 (seeds 7001-7010)
 """
 from __future__ import annotations
 
@@ -35,13 +37,19 @@ from flock_torchrl.evaluate import evaluate_baseline_for, evaluate_checkpoint, r
 from flock_torchrl.metrics import QualityBar
 from flock_torchrl.trainers.checkpoint import load_checkpoint
 
-ROOT = Path(__file__).resolve().parent.parent
-RESULTS = ROOT / "benchmarks" / "results" / "quality_bar.json"
+RESULTS = Path("benchmarks") / "results" / "quality_bar.json"  # below the working directory, like flock-report's --out
 BAR = QualityBar()
 MIN_SUCCESS = BAR.min_success
 
 
 def check_scenario(scenario: str, checkpoint: str, episodes: int, seed: int) -> dict:
+    """The bar for ``checkpoint`` on ``scenario``: both policies' metrics, the criteria met, and whether all are.
+
+    Examples:
+        >>> r = check_scenario("free", "pretrained:free_per_maddpg", episodes=4, seed=0)
+        >>> sorted(r["passed"]) == ["ccbro", "ccbrr", "connectivity", "success"]
+        True
+    """
     payload = load_checkpoint(resolve_checkpoint(checkpoint))
     learned = evaluate_checkpoint(checkpoint, episodes, seed)
     reference = evaluate_baseline_for(checkpoint, "olfati_saber", episodes, seed)
@@ -51,6 +59,7 @@ def check_scenario(scenario: str, checkpoint: str, episodes: int, seed: int) -> 
 
 
 def markdown_table(results: dict[str, dict]) -> str:
+    """One row per scenario of :func:`check_scenario` results: each criterion's value with ✓ or ✗."""
     lines = ["| scenario | success | CCBRR | CCBRO (Olfati-Saber) | connectivity | bar met |", "|---|---|---|---|---|---|"]
     for scenario, r in results.items():
         m, ref, ok = r["learned"], r["olfati_saber"], r["passed"]
@@ -68,7 +77,13 @@ def markdown_table(results: dict[str, dict]) -> str:
 
 def repeated_sets(scenario: str, checkpoint: str, episodes: int, seeds: range) -> dict:
     """The bar on several fresh episode sets: per criterion the fraction of sets met, and CCBRO minus the
-    controller's (mean and standard deviation over the sets)."""
+    controller's (mean and standard deviation over the sets).
+
+    Examples:
+        >>> r = repeated_sets("free", "pretrained:free_per_maddpg", episodes=4, seeds=range(40, 42))
+        >>> r["seeds"], len(r["sets"])
+        ([40, 41], 2)
+    """
     runs = [check_scenario(scenario, checkpoint, episodes, seed) for seed in seeds]
     gaps = torch.tensor([r["learned"]["ccbro"] - r["olfati_saber"]["ccbro"] for r in runs])
     return {
@@ -82,6 +97,7 @@ def repeated_sets(scenario: str, checkpoint: str, episodes: int, seeds: range) -
 
 
 def sets_table(sets: dict[str, dict]) -> str:
+    """One row per scenario of :func:`repeated_sets` results: the fraction of sets meeting each criterion."""
     n = len(next(iter(sets.values()))["seeds"])
     lines = [f"Met on {n} more fresh sets (fraction of sets)", "",
              "| scenario | success | CCBRR | CCBRO | connectivity | all four | CCBRO − Olfati-Saber |",
@@ -95,6 +111,7 @@ def sets_table(sets: dict[str, dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command line (see the module docstring); returns the exit status."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=300)
     parser.add_argument("--seed", type=int, default=123)

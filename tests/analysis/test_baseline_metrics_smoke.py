@@ -1,20 +1,15 @@
-"""Smoke run of benchmarks/baseline_metrics.py on a few episodes."""
-import importlib.util
+"""Smoke run of flock_torchrl.analysis.baseline_metrics on a few episodes."""
 import json
-from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "baseline_metrics.py"
+from flock_torchrl.analysis import baseline_metrics
 
 
 @pytest.mark.integration
 def test_baseline_script_writes_json_table_and_figures(tmp_path, capsys):
-    spec = importlib.util.spec_from_file_location("baseline_metrics", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
     out = tmp_path / "baseline.json"
-    assert module.main(["--episodes", "4", "--out", str(out), "--figures", str(tmp_path / "figs")]) == 0
+    assert baseline_metrics.main(["--episodes", "4", "--out", str(out), "--figures", str(tmp_path / "figs")]) == 0
     payload = json.loads(out.read_text())
     assert set(payload["results"]) == {"olfati_saber", "olfati_saber_literal", "random"}
     assert set(payload["results"]["random"]) == {"free", "static", "dynamic"}

@@ -6,11 +6,12 @@ env the run was trained in); the Olfati-Saber controller flies them too, once pe
 panel per metric: per label the mean over its runs and the band between the lowest and the highest run; the
 controller is the dashed line. The numbers go to JSON beside the figure.
 
-Validation episodes (the default seed 2024) keep the test episodes of ``benchmarks/quality_bar.py`` unseen.
+Validation episodes (the default seed 2024) keep the test episodes of :mod:`flock_torchrl.analysis.bar_report`
+unseen.
 
 Usage::
 
-    python benchmarks/checkpoint_curves.py "index (round 3)=runs/round3/per_maddpg_dynamic_seed0" \\
+    python -m flock_torchrl.analysis.checkpoint_curves "index (round 3)=runs/round3/per_maddpg_dynamic_seed0" \\
         "nearest (round 4)=runs/round4/per_maddpg_dynamic_seed0" --out docs/figures/obstacle_order_dynamic.png
 """
 from __future__ import annotations
@@ -22,24 +23,22 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
-import matplotlib
+import torch
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import torch  # noqa: E402
-
-from flock_torchrl.evaluate import evaluate_baseline_for, evaluate_checkpoint  # noqa: E402
-from flock_torchrl.trainers.checkpoint import load_checkpoint  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling helper, also when loaded by path
-from policy_episodes import split_label  # noqa: E402
+from flock_torchrl.analysis.episodes import split_label
+from flock_torchrl.evaluate import evaluate_baseline_for, evaluate_checkpoint
+from flock_torchrl.trainers.checkpoint import load_checkpoint
 
 EPISODE_FILE = re.compile(r"episode_(\d+)\.pt$")
 METRICS = ("ccbro", "success", "ccbrr", "connectivity")
 
 
 def kept_checkpoints(run_dir: Path, every: int) -> list[tuple[int, Path]]:
-    """``(episodes, path)`` of the run's periodic checkpoints at multiples of ``every``, in training order."""
+    """``(episodes, path)`` of the run's periodic checkpoints at multiples of ``every``, in training order.
+
+    Raises:
+        FileNotFoundError: naming ``run_dir`` when it kept none at those multiples.
+    """
     found = []
     for path in (run_dir / "checkpoints").glob("episode_*.pt"):
         episodes = int(EPISODE_FILE.search(path.name).group(1))
@@ -62,6 +61,12 @@ def run_curve(kept: list[tuple[int, Path]], episodes: int, seed: int) -> dict[st
 
 
 def plot(groups: dict[str, list[dict]], references: dict[str, dict], metrics: list[str], out: Path) -> None:
+    """One panel per metric: per label the mean over its runs and the runs' min-max band; the controller dashed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.4), squeeze=False)
     for ax, metric in zip(axes[0], metrics):
         for label, curves in groups.items():
@@ -81,6 +86,7 @@ def plot(groups: dict[str, list[dict]], references: dict[str, dict], metrics: li
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command line (see the module docstring); returns the exit status."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("runs", nargs="+", metavar="LABEL=RUN_DIR")
     parser.add_argument("--every", type=int, default=4000, help="evaluate checkpoints at multiples of this")

@@ -11,26 +11,26 @@ It also reports the mean speed at the first step of each contact. Prints a table
 
 Usage::
 
-    python benchmarks/obstacle_contacts.py shipped=pretrained:dynamic_per_maddpg --seed 2024 \\
+    python -m flock_torchrl.analysis.obstacle_contacts shipped=pretrained:dynamic_per_maddpg --seed 2024 \\
         --out benchmarks/results/obstacle_contacts_dynamic.json
 """
 from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from tensordict.nn import TensorDictModuleBase
+
+from flock_torchrl.analysis.episodes import policies_on_episodes, split_label
+from flock_torchrl.envs import FlockingEnv
 from flock_torchrl.metrics import pairwise_distances
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling helper, also when loaded by path
-from policy_episodes import policies_on_episodes, split_label  # noqa: E402
 
-
-def contact_split(policy, env, near: float) -> dict[str, float]:
+def contact_split(policy: TensorDictModuleBase, env: FlockingEnv, near: float) -> dict[str, float]:
     """CCBRO per episode, split by where the robot is and where the obstacle started."""
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         rollout = env.rollout(env.config.max_steps, policy, break_when_any_done=False)
@@ -62,6 +62,7 @@ def contact_split(policy, env, near: float) -> dict[str, float]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command line (see the module docstring); returns the exit status."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("policies", nargs="+", metavar="LABEL=CHECKPOINT")
     parser.add_argument("--episodes", type=int, default=1000)

@@ -1,15 +1,17 @@
-"""The quality-bar benchmark checks the shipped policies and, with --sets, repeats on more fresh episode sets."""
+"""The quality-bar report checks the shipped policies and, with --sets, repeats on more fresh episode sets."""
 from __future__ import annotations
 
 import json
 
 import pytest
 
+from flock_torchrl.analysis import bar_report
 
-def test_bar_and_repeated_sets(tmp_path, load_benchmark):
+
+def test_bar_and_repeated_sets(tmp_path):
     out = tmp_path / "bar.json"
-    assert load_benchmark("quality_bar").main(["--episodes", "8", "--seed", "3", "--sets", "2", "--sets-seed", "40",
-                                               "--out", str(out)]) == 0
+    assert bar_report.main(["--episodes", "8", "--seed", "3", "--sets", "2", "--sets-seed", "40",
+                            "--out", str(out)]) == 0
     result = json.loads(out.read_text())
     assert set(result["results"]) == {"free", "static", "dynamic"}
     for scenario, rep in result["repeated"].items():
@@ -20,6 +22,6 @@ def test_bar_and_repeated_sets(tmp_path, load_benchmark):
     assert "| free |" in result["repeated_markdown"]
 
 
-def test_bad_checkpoint_item_is_named(tmp_path, load_benchmark):
+def test_bad_checkpoint_item_is_named(tmp_path):
     with pytest.raises(SystemExit):
-        load_benchmark("quality_bar").main(["--checkpoint", "maze=x.pt", "--out", str(tmp_path / "q.json")])
+        bar_report.main(["--checkpoint", "maze=x.pt", "--out", str(tmp_path / "q.json")])
