@@ -1,16 +1,22 @@
-"""Animated GIF of one episode: robots, their communication edges, obstacles (perceived ones highlighted)."""
+"""Animated GIF of one episode: robots, their communication edges, obstacles (perceived ones highlighted).
+
+Frames are drawn by one update function; :func:`save_episode_gif` plays it through matplotlib's ``FuncAnimation``
+and writes the GIF with its ``PillowWriter`` (Pillow comes with matplotlib), :func:`render_episode_frames` hands
+the same frames back as arrays.
+"""
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")  # headless
 
-import imageio.v3 as iio
 import numpy as np
 import torch
+from matplotlib.animation import FuncAnimation, PillowWriter
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
@@ -26,6 +32,8 @@ __all__ = ["save_episode_gif", "render_episode_frames"]
 
 PERCEIVED_COLOR = "black"
 UNSEEN_COLOR = "silver"
+FIGSIZE = 4.0  # inches: the 2 m arena in a 320 px square at DPI
+DPI = 80  # a 61-frame episode GIF at this size is about 0.2 MB
 
 
 def _communication_segments(positions: np.ndarray, rho_c: float) -> list[np.ndarray]:
@@ -35,41 +43,20 @@ def _communication_segments(positions: np.ndarray, rho_c: float) -> list[np.ndar
 
 
 def _perceived_any(trace: EpisodeTrace, config: FlockingConfig) -> np.ndarray:
-    """``[T + 1, M]`` bool: obstacle seen by at least one robot (shared perception)."""
-    if trace.n_obstacles == 0:
-        return np.zeros((trace.num_frames, 0), dtype=bool)
+    """``[T + 1, M]`` bool: obstacle seen by at least one robot (the env's shared perception)."""
     seen = perceived_obstacles(
         torch.from_numpy(trace.robot_pos), torch.from_numpy(trace.obstacle_pos), config.rho_c, config.rho_p
     )
     return seen.any(-2).numpy()
 
 
-def render_episode_frames(
-    rollout_td: TensorDictBase,
-    config: FlockingConfig,
-    env_index: int = 0,
-    figsize: float = 4.0,
-    dpi: int = 80,
-    trail: int | None = None,
-) -> list[np.ndarray]:
-    """One RGB image ``[H, W, 3]`` (uint8) per state of the episode, the reset state first (``T + 1``).
-
-    Robots are discs of their true radius with a fading trail; communication edges (``‖p_i - p_j‖ ≤ ρ_c``)
-    are thin lines; obstacles are discs with their dashed ρ_o circle, black while some robot perceives them
-    (shared perception, ρ_p), grey otherwise.
-
-    Args:
-        rollout_td: a rollout with batch ``[B, T]`` or ``[T]``.
-        config: the env's :class:`~flock_torchrl.envs.FlockingConfig`.
-        env_index: which env of the batch.
-        figsize: side of the square figure, inches.
-        dpi: resolution.
-        trail: how many past positions to draw behind each robot (``None``: the whole path so far).
-    """
-    trace = episode_trace(rollout_td, env_index)
+def _episode_figure(
+    trace: EpisodeTrace, config: FlockingConfig, figsize: float, dpi: int, trail: int | None
+) -> tuple[Figure, Callable[[int], None]]:
+    """The figure of the episode and the function that draws its state ``t`` into it."""
     seen = _perceived_any(trace, config)
     fig = Figure(figsize=(figsize, figsize), dpi=dpi)
-    canvas = FigureCanvasAgg(fig)
+    FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
     draw_arena(ax, trace, config)
     colors = matplotlib.colormaps["tab10"]
@@ -89,8 +76,7 @@ def render_episode_frames(
     title = ax.set_title("")
     fig.tight_layout()
 
-    frames = []
-    for t in range(trace.num_frames):
+    def draw_state(t: int) -> None:
         start = 0 if trail is None else max(0, t - trail)
         for i in range(trace.n_robots):
             robots[i].set_center(tuple(trace.robot_pos[t, i]))
@@ -102,8 +88,48 @@ def render_episode_frames(
             safety_rings[k].set_center(center)
         edges.set_segments(_communication_segments(trace.robot_pos[t], config.rho_c))
         title.set_text(f"step {t}/{trace.num_frames - 1}")
-        canvas.draw()
-        frames.append(np.asarray(canvas.buffer_rgba())[..., :3].copy())
+
+    return fig, draw_state
+
+
+def render_episode_frames(
+    rollout_td: TensorDictBase,
+    config: FlockingConfig,
+    env_index: int = 0,
+    figsize: float = FIGSIZE,
+    dpi: int = DPI,
+    trail: int | None = None,
+) -> list[np.ndarray]:
+    """One RGB image ``[H, W, 3]`` (uint8) per state of the episode, the reset state first (``T + 1``).
+
+    Robots are discs of their true radius with a fading trail; communication edges (``‖p_i - p_j‖ ≤ ρ_c``)
+    are thin lines; obstacles are discs with their dashed ρ_o circle, black while some robot perceives them
+    (shared perception, ρ_p), grey otherwise.
+
+    Args:
+        rollout_td: a rollout with batch ``[B, T]`` or ``[T]``.
+        config: the env's :class:`~flock_torchrl.envs.FlockingConfig`.
+        env_index: which env of the batch.
+        figsize: side of the square figure, inches.
+        dpi: resolution.
+        trail: how many past positions to draw behind each robot (``None``: the whole path so far).
+
+    Examples:
+        >>> from flock_torchrl.envs import FlockingEnv
+        >>> from flock_torchrl.policies import OlfatiSaberController
+        >>> env = FlockingEnv(num_envs=1, scenario="static", seed=0)
+        >>> rollout = env.rollout(3, OlfatiSaberController(env.config), break_when_any_done=False)
+        >>> frames = render_episode_frames(rollout, env.config, dpi=20)
+        >>> len(frames), frames[0].shape
+        (4, (80, 80, 3))
+    """
+    trace = episode_trace(rollout_td, env_index)
+    fig, draw_state = _episode_figure(trace, config, figsize, dpi, trail)
+    frames = []
+    for t in range(trace.num_frames):
+        draw_state(t)
+        fig.canvas.draw()
+        frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
     return frames
 
 
@@ -113,9 +139,11 @@ def save_episode_gif(
     path: str | os.PathLike,
     env_index: int = 0,
     fps: float = 10.0,
-    **render_kwargs,
+    figsize: float = FIGSIZE,
+    dpi: int = DPI,
+    trail: int | None = None,
 ) -> Path:
-    """Writes an animated GIF of one episode (``T + 1`` frames, looping) and returns its path.
+    """Writes an animated GIF of one episode (``T + 1`` frames, looping forever) and returns its path.
 
     Args:
         rollout_td: a rollout with batch ``[B, T]`` or ``[T]``.
@@ -123,7 +151,7 @@ def save_episode_gif(
         path: output file (``.gif``); parent folders are created.
         env_index: which env of the batch.
         fps: frames per second (10 plays the episode in real time at ``dt = 0.1``).
-        **render_kwargs: forwarded to :func:`render_episode_frames` (``figsize``, ``dpi``, ``trail``).
+        figsize, dpi, trail: as in :func:`render_episode_frames`.
 
     Examples:
         >>> import tempfile, os
@@ -141,7 +169,9 @@ def save_episode_gif(
     path = Path(path)
     if path.suffix.lower() != ".gif":
         raise ValueError(f"path must end in .gif, got {str(path)!r}")
-    frames = render_episode_frames(rollout_td, config, env_index, **render_kwargs)
+    trace = episode_trace(rollout_td, env_index)
+    fig, draw_state = _episode_figure(trace, config, figsize, dpi, trail)
     path.parent.mkdir(parents=True, exist_ok=True)
-    iio.imwrite(path, np.stack(frames), extension=".gif", duration=1000.0 / fps, loop=0)
+    animation = FuncAnimation(fig, draw_state, frames=trace.num_frames, cache_frame_data=False, repeat=False)
+    animation.save(path, writer=PillowWriter(fps=fps))  # loops forever, as GIFs of episodes should
     return path

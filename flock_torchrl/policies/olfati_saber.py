@@ -1,4 +1,4 @@
-"""The classical baseline: Olfati-Saber (2006) flocking with obstacles, the α-, β-, γ-agent algorithm (SPEC §8).
+"""The classical baseline: Olfati-Saber (2006) flocking with obstacles, the α-, β-, γ-agent algorithm.
 
 The control law of robot i is
 
@@ -12,7 +12,8 @@ with the target as the γ-agent (``q_r = g``, ``p_r = 0``) and every round obsta
 β-agent (its projection onto the obstacle's boundary). The output is clipped to the robots' force limit.
 
 Three choices adapt the algorithm, written for spacings of metres, to this 2 m arena, 0.1 s steps and
-``|a| ≤ 2``, ``|v| ≤ 2`` (each measured on 200 episodes per scenario; see ``benchmarks/baseline_metrics.py``):
+``|a| ≤ 2``, ``|v| ≤ 2`` (each measured on 200 episodes per scenario; see
+:mod:`flock_torchrl.analysis.baseline_metrics`):
 
 * ``length_scale``: the α- and β-terms evaluate their σ-geometry (σ-norms, ``n_ij``, bump functions) on
   positions in units of ``length_scale`` metres, by default the spacing ``d`` (so ``d`` is 1 unit). With
@@ -21,7 +22,8 @@ Three choices adapt the algorithm, written for spacings of metres, to this 2 m a
   too weak against the navigation term (robots pile up on the target). In units of ``d`` Olfati-Saber's own
   gains (``c1α = 1``, ``c2α = 2``) hold the lattice with no robot-robot collision on ``free``; units of
   ``d/7`` (his ``d = 7``) saturate ``σ_1`` and make the lattice a stiff bang-bang spring that oscillates at
-  ``dt = 0.1``. The velocity terms and the γ-term stay in metres. ``length_scale=1`` gives SPEC §8 literally.
+  ``dt = 0.1``. The velocity terms and the γ-term stay in metres. ``length_scale=1`` takes the algorithm
+  literally, in metres.
 * ``beta_radius`` ``R_k``: the physical ``obstacle_radius`` (0.05) by default, not ``ρ_o`` (0.1). The
   β-repulsion acts on the gap ``‖q_i - y_k‖ - R_k`` below ``d' = 0.6 d = 0.09``. With ``R_k = obstacle_radius``
   the safety circle ``ρ_o`` lies at gap 0.05, inside that zone, where the repulsion is strong. With
@@ -50,6 +52,8 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from flock_torchrl.envs.config import FlockingConfig
+from flock_torchrl.envs.dynamics import planar_norm
+from flock_torchrl.envs.perception import communication_graph, pairwise_offsets, shared_perception
 
 __all__ = [
     "OlfatiSaberController",
@@ -114,8 +118,15 @@ def phi_beta(z: torch.Tensor, d_beta: float, h: float = 0.9) -> torch.Tensor:
 def perceived_obstacles(
     robot_pos: torch.Tensor, obstacle_pos: torch.Tensor, rho_c: float, rho_p: float
 ) -> torch.Tensor:
-    """Shared perception (paper Fig. 2): ``[..., N, M]`` bool, robot i sees obstacle k if i, or a robot
-    within ``rho_c`` of i, is within ``rho_p`` of k.
+    """Shared perception (paper Fig. 2) of batch-first positions: ``[*B, N, M]`` bool, robot i sees obstacle k
+    if i, or a robot within ``rho_c`` of i, is within ``rho_p`` of k.
+
+    The env's own rule (:func:`flock_torchrl.envs.perception.shared_perception` on its env-last layout), so the
+    controller and the plots know exactly the obstacles that the observations flag as seen.
+
+    Args:
+        robot_pos: ``[*B, N, 2]``.  obstacle_pos: ``[*B, M, 2]`` (same batch shape).
+        rho_c: communication range.  rho_p: sensing range.
 
     Examples:
         >>> import torch
@@ -124,15 +135,29 @@ def perceived_obstacles(
         >>> perceived_obstacles(robots, obstacle, rho_c=0.2, rho_p=0.3).squeeze(-1).tolist()
         [True, True, False]
     """
-    near = torch.cdist(robot_pos, obstacle_pos) <= rho_p if obstacle_pos.shape[-2] else None
-    if near is None:
-        return torch.zeros(*robot_pos.shape[:-1], 0, dtype=torch.bool, device=robot_pos.device)
-    linked = torch.cdist(robot_pos, robot_pos) <= rho_c  # includes i itself (distance 0)
-    dtype = robot_pos.dtype if robot_pos.is_floating_point() else torch.float32
-    return torch.matmul(linked.to(dtype), near.to(dtype)) > 0
+    batch = robot_pos.shape[:-2]
+    planar = robot_pos.dim() >= 2 and robot_pos.shape[-1] == 2 and obstacle_pos.shape[-1:] == (2,)
+    if not planar or obstacle_pos.shape[:-2] != batch:
+        raise ValueError(f"robot_pos must be [*B, N, 2] and obstacle_pos [*B, M, 2] with the same batch, got "
+                         f"{list(robot_pos.shape)} and {list(obstacle_pos.shape)}")
+    n, m = robot_pos.shape[-2], obstacle_pos.shape[-2]
+    robots, obstacles = _env_last(robot_pos), _env_last(obstacle_pos)
+    adjacency = communication_graph(planar_norm(pairwise_offsets(robots, robots)), rho_c)
+    seen = shared_perception(adjacency, planar_norm(pairwise_offsets(robots, obstacles)), rho_p)  # [N, M, B]
+    return seen.permute(2, 0, 1).reshape(*batch, n, m)
+
+
+def _env_last(points: torch.Tensor) -> torch.Tensor:
+    """Batch-first ``[*B, K, 2]`` points as the env's env-last ``[K, 2, B]`` (``B`` the flattened batch)."""
+    k = points.shape[-2]
+    flat = points.reshape(math.prod(points.shape[:-2]), k, 2)
+    # contiguous: the env's perception runs about twice as fast on it as on the permuted view
+    return (flat if flat.is_floating_point() else flat.float()).permute(1, 2, 0).contiguous()
 
 
 def _clip_norm(vectors: torch.Tensor, max_norm: float) -> torch.Tensor:
+    # torch.renorm would do this but adds 1e-7 to the norm, changing every clipped force slightly; the env's
+    # envs.dynamics.clip_norm wants env-last [..., 2, B] vectors.
     norm = torch.linalg.vector_norm(vectors, dim=-1, keepdim=True)
     return vectors * torch.clamp(max_norm / norm.clamp_min(torch.finfo(vectors.dtype).tiny), max=1.0)
 
@@ -264,7 +289,7 @@ class OlfatiSaberController(TensorDictModuleBase):
         """Obstacle avoidance through the β-agents (projections on the round obstacles), ``[*B, N, 2]``."""
         rel = pos.unsqueeze(-2) - obstacle_pos.unsqueeze(-3)  # [*B, N, M, 2]: q_i - y_k
         dist = torch.linalg.vector_norm(rel, dim=-1, keepdim=True)
-        outward = rel / dist.clamp_min(1e-9)  # a in SPEC §8
+        outward = rel / dist.clamp_min(1e-9)  # the unit vector a of the β-projection
         # q̂_k - q_i = (R_k - ‖q_i - y_k‖) a; the absolute gap keeps the β-agent on the obstacle side of a
         # robot that has entered the disc, so the repulsion always points outwards.
         gap = (dist - self.beta_radius).abs()

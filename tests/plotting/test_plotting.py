@@ -1,14 +1,14 @@
 """Trajectory figures and episode GIFs on a small synthetic rollout."""
-import imageio.v3 as iio
 import numpy as np
 import pytest
 import torch
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
+from PIL import Image, ImageSequence
 from tensordict import TensorDict
 
 from flock_torchrl.envs.config import FlockingConfig
-from flock_torchrl.plotting import episode_trace, plot_trajectories, save_episode_gif
+from flock_torchrl.plotting import episode_trace, plot_trajectories, render_episode_frames, save_episode_gif
 
 
 def _rollout(b=2, t=6, n=4, m=2, moving=False):
@@ -65,9 +65,23 @@ def test_trajectory_into_given_axes():
 def test_gif_has_one_frame_per_state(tmp_path):
     path = save_episode_gif(_rollout(t=5), CONFIG, tmp_path / "sub" / "episode.gif", env_index=1, fps=5, dpi=40)
     assert path.exists()
-    frames = iio.imread(path, index=None)
-    assert frames.shape[0] == 6
-    assert frames.shape[1] == frames.shape[2] == 160  # 4 in at 40 dpi
+    with Image.open(path) as gif:
+        assert gif.format == "GIF" and gif.n_frames == 6
+        assert gif.size == (160, 160)  # 4 in at 40 dpi
+        assert gif.info["loop"] == 0  # loops forever
+        assert [frame.info["duration"] for frame in ImageSequence.Iterator(gif)] == [200] * 6  # 5 fps
+
+
+def test_gif_frames_are_the_rendered_frames(tmp_path):
+    rollout = _rollout(t=3)
+    path = save_episode_gif(rollout, CONFIG, tmp_path / "episode.gif", env_index=0, dpi=30)
+    rendered = render_episode_frames(rollout, CONFIG, env_index=0, dpi=30)
+    with Image.open(path) as gif:
+        written = [np.asarray(frame.convert("RGB"), dtype=np.int16) for frame in ImageSequence.Iterator(gif)]
+    assert len(written) == len(rendered) == 4 and written[0].shape == rendered[0].shape
+    # frame t of the GIF is rendered state t (up to the GIF's 256-colour palette), no other state
+    gaps = np.array([[np.abs(image - frame).mean() for frame in rendered] for image in written])
+    assert (gaps.argmin(1) == np.arange(4)).all() and gaps.diagonal().max() < 0.25
 
 
 def test_gif_rejects_bad_arguments(tmp_path):

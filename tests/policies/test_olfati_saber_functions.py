@@ -1,4 +1,4 @@
-"""The σ-norm, bump and action functions of SPEC §8 against hand-computed values."""
+"""The σ-norm, bump and action functions of the Olfati-Saber controller against hand-computed values."""
 import math
 
 import pytest
