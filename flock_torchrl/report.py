@@ -5,7 +5,9 @@ Usage::
     flock-report multirun/2026-12-13_16-00-00 --out docs/figures --table docs/results.md
 
 A run is any directory below the given paths that holds ``.hydra/config.yaml`` and ``tensorboard/``;
-runs are grouped by (scenario, algorithm) and aggregated over seeds (mean and 95% confidence band).
+runs are grouped by (scenario, algorithm) and aggregated over seeds: the figures draw the mean over seeds
+and the band between the lowest and the highest seed (it stays inside a bounded metric's range, as a
+t-interval around the mean would not); the table gives mean ± 95% t-interval half-width.
 Runs that are missing tags or still running are used for what they have.
 """
 from __future__ import annotations
@@ -15,9 +17,13 @@ import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import yaml
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 logger = logging.getLogger("flock_torchrl.report")
 
@@ -80,23 +86,40 @@ def smooth(values: np.ndarray, window: int) -> np.ndarray:
     return (cumsum[idx] - cumsum[lo]) / (idx - lo)
 
 
-def mean_ci(curves: list[tuple[np.ndarray, np.ndarray]], grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mean and 95% t-interval half-width over seeds, each seed's curve interpolated on ``grid``."""
+def _on_grid(curves: list[tuple[np.ndarray, np.ndarray]], grid: np.ndarray) -> np.ndarray:
+    """``[seeds, len(grid)]``: each seed's curve interpolated on ``grid``, NaN past its last logged step."""
     stacked = []
     for steps, values in curves:
         inside = grid <= steps[-1]
         row = np.full(grid.shape, np.nan)
         row[inside] = np.interp(grid[inside], steps, values)
         stacked.append(row)
-    data = np.vstack(stacked)
-    count = np.sum(~np.isnan(data), axis=0)
-    mean = np.nanmean(data, axis=0)
-    std = np.nanstd(data, axis=0, ddof=1) if data.shape[0] > 1 else np.zeros_like(mean)
-    half = np.where(count > 1, _t95(count) * std / np.sqrt(np.maximum(count, 1)), 0.0)
-    return mean, half
+    return np.vstack(stacked)
+
+
+def seed_band(
+    curves: list[tuple[np.ndarray, np.ndarray]], grid: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean, lowest and highest value over seeds at each ``grid`` step (seeds that have reached it).
+
+    Min and max are values some seed took, so the band never leaves the metric's range (success in [0, 1],
+    counts ≥ 0), unlike a t-interval around the mean of a few seeds.
+
+    Examples:
+        >>> grid = np.array([0.0, 1.0])
+        >>> mean, low, high = seed_band([(grid, np.array([1.0, 0.8])), (grid, np.array([1.0, 1.0]))], grid)
+        >>> mean.tolist(), low.tolist(), high.tolist()
+        ([1.0, 0.9], [1.0, 0.8], [1.0, 1.0])
+    """
+    data = _on_grid(curves, grid)
+    return np.nanmean(data, axis=0), np.nanmin(data, axis=0), np.nanmax(data, axis=0)
 
 
 def _t95(count: np.ndarray) -> np.ndarray:
+    """Two-sided 95% Student-t quantile for ``count`` samples (1.96 beyond 10).
+
+    A table of the few sample sizes a sweep has, rather than scipy.stats.t.ppf: scipy is no dependency.
+    """
     table = {2: 12.706, 3: 4.303, 4: 3.182, 5: 2.776, 6: 2.571, 7: 2.447, 8: 2.365, 9: 2.306, 10: 2.262}
     return np.array([table.get(int(c), 1.96) for c in np.atleast_1d(count)])
 
@@ -124,11 +147,24 @@ def episodes_to_level(steps: np.ndarray, values: np.ndarray, level: float, windo
     return float(steps[reached[0]]) if reached.size else math.nan
 
 
-def plot_scenario(scenario: str, runs: list[Run], out_dir: Path, window: int) -> Path:
-    import matplotlib.pyplot as plt
+BAND = "band: lowest to highest seed"
+
+
+def scenario_figure(scenario: str, runs: list[Run], window: int) -> Figure:
+    """The learning curves of one scenario, a panel per :data:`CURVES` tag: per algorithm the mean over its
+    seeds (smoothed over ``window`` logged points) and the :func:`seed_band` between the lowest and highest seed.
+
+    Examples:
+        >>> steps = np.array([0, 100, 200])
+        >>> run = Run(Path("r"), "free", "maddpg", 0, scalars={"eval/success": (steps, np.array([0.0, 0.5, 1.0]))})
+        >>> scenario_figure("free", [run], window=1).axes[-1].get_title()
+        'success'
+    """
+    from matplotlib.figure import Figure
     from matplotlib.ticker import MaxNLocator
 
-    fig, axes = plt.subplots(2, 3, figsize=(13, 7), constrained_layout=True)
+    fig = Figure(figsize=(13, 7), layout="constrained")
+    axes = fig.subplots(2, 3)
     for ax, (tag, label) in zip(axes.ravel(), CURVES.items()):
         for algorithm in sorted({r.algorithm for r in runs}):
             curves = [r.scalars[tag] for r in runs if r.algorithm == algorithm and tag in r.scalars]
@@ -136,19 +172,26 @@ def plot_scenario(scenario: str, runs: list[Run], out_dir: Path, window: int) ->
                 continue
             curves = [(s, smooth(v, window)) for s, v in curves]
             grid = np.unique(np.concatenate([s for s, _ in curves]))
-            mean, half = mean_ci(curves, grid)
-            ax.plot(grid, mean, label=f"{algorithm} (n={len(curves)})")
-            ax.fill_between(grid, mean - half, mean + half, alpha=0.25)
+            mean, low, high = seed_band(curves, grid)
+            (line,) = ax.plot(grid, mean, label=f"{algorithm} (n={len(curves)})")
+            ax.fill_between(grid, low, high, color=line.get_color(), alpha=0.25, linewidth=0)
         ax.set_title(label)
         ax.set_xlabel("episode")
         ax.xaxis.set_major_locator(MaxNLocator(5))
         ax.grid(alpha=0.3)
-    axes[0, 0].legend()
-    fig.suptitle(f"scenario: {scenario} (mean and 95% CI over seeds, moving average {window})")
+    drawn = [ax for ax in axes.ravel() if ax.lines]
+    if drawn:
+        drawn[0].legend(title=BAND, title_fontsize="small")
+    fig.suptitle(f"scenario: {scenario} (line: mean over seeds, {BAND}; moving average {window})")
+    return fig
+
+
+def plot_scenario(scenario: str, runs: list[Run], out_dir: Path, window: int) -> Path:
+    """Writes :func:`scenario_figure` as ``learning_curves_<scenario>.png`` (and ``.svg``) into ``out_dir``."""
+    fig = scenario_figure(scenario, runs, window)
     path = out_dir / f"learning_curves_{scenario}.png"
     fig.savefig(path, dpi=100)
     fig.savefig(path.with_suffix(".svg"))
-    plt.close(fig)
     return path
 
 

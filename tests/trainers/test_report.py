@@ -5,7 +5,11 @@ import numpy as np
 import pytest
 import yaml
 
-from flock_torchrl.report import episodes_to_level, episodes_to_threshold, mean_ci, smooth
+from pathlib import Path
+
+from matplotlib.collections import PolyCollection
+
+from flock_torchrl.report import Run, episodes_to_level, episodes_to_threshold, scenario_figure, seed_band, smooth
 from tests.trainers.conftest import run_cli
 
 
@@ -25,13 +29,50 @@ def test_episodes_to_level_reads_the_first_smoothed_crossing():
     assert np.isnan(episodes_to_level(steps, success, 1.1, window=1))
 
 
-def test_mean_ci_and_smoothing():
+def test_seed_band_and_smoothing():
     grid = np.array([0.0, 1.0, 2.0])
-    curves = [(grid, np.array([1.0, 2.0, 3.0])), (grid, np.array([3.0, 4.0, 5.0]))]
-    mean, half = mean_ci(curves, grid)
-    np.testing.assert_allclose(mean, [2.0, 3.0, 4.0])
-    np.testing.assert_allclose(half, 12.706 * np.sqrt(2.0) / np.sqrt(2))  # t(1 dof) * std / sqrt(n)
+    short = np.array([0.0, 1.0])  # a seed still running: it has not reached step 2
+    curves = [(grid, np.array([1.0, 2.0, 3.0])), (grid, np.array([3.0, 4.0, 5.0])), (short, np.array([2.0, 6.0]))]
+    mean, low, high = seed_band(curves, grid)
+    np.testing.assert_allclose(mean, [2.0, 4.0, 4.0])
+    np.testing.assert_allclose(low, [1.0, 2.0, 3.0])
+    np.testing.assert_allclose(high, [3.0, 6.0, 5.0])
     np.testing.assert_allclose(smooth(np.array([0.0, 2.0, 4.0]), 2), [0.0, 1.0, 3.0])
+
+
+def _synthetic_runs(seeds: int = 4) -> list[Run]:
+    """Seeds whose eval success sits near 1 (one dips) and whose CCBRR sits near 0 (one spikes)."""
+    gen = np.random.default_rng(0)
+    steps = np.arange(0, 2000, 100)
+    runs = []
+    for seed in range(seeds):
+        success = np.clip(1.0 - gen.exponential(0.02, steps.size), 0.0, 1.0)
+        ccbrr = gen.exponential(0.05, steps.size)
+        if seed == 0:
+            success[5:9], ccbrr[5:9] = 0.6, 3.0
+        runs.append(Run(Path(f"run{seed}"), "static", "per_maddpg", seed,
+                        scalars={"eval/success": (steps, success), "eval/ccbrr": (steps, ccbrr)}))
+    return runs
+
+
+def _band_y(ax) -> np.ndarray:
+    (band,) = [c for c in ax.collections if isinstance(c, PolyCollection)]
+    return np.concatenate([path.vertices[:, 1] for path in band.get_paths()])
+
+
+def test_bands_of_bounded_metrics_stay_in_their_range():
+    runs = _synthetic_runs()
+    fig = scenario_figure("static", runs, window=1)
+    panels = {ax.get_title(): ax for ax in fig.axes}
+    success, ccbrr = _band_y(panels["success"]), _band_y(panels["CCBRR"])
+    assert success.min() >= 0.0 and success.max() <= 1.0
+    assert ccbrr.min() >= 0.0
+    # the band spans the seeds: down to the dipping seed's 0.6, up to the spiking seed's 3.0
+    assert success.min() == pytest.approx(0.6) and ccbrr.max() == pytest.approx(3.0)
+    # a mean ± t-interval band of these four seeds would leave [0, 1] where seed 0 dips
+    values = np.vstack([r.scalars["eval/success"][1] for r in runs])
+    assert (values.mean(0) + 3.182 * values.std(0, ddof=1) / 2).max() > 1.0
+    assert "lowest to highest seed" in fig.get_suptitle()
 
 
 @pytest.mark.integration
