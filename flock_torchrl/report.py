@@ -77,13 +77,16 @@ def load_scalars(run: Run) -> Run:
 
 
 def smooth(values: np.ndarray, window: int) -> np.ndarray:
-    """Trailing moving average (the paper's curves are smoothed); the first points average what exists."""
+    """Trailing moving average (the paper's curves are smoothed); the first points average what exists.
+
+    Examples:
+        >>> smooth(np.array([0.0, 2.0, 4.0, 6.0]), 2).tolist()
+        [0.0, 1.0, 3.0, 5.0]
+    """
     if window <= 1 or values.size == 0:
         return values
-    cumsum = np.cumsum(np.insert(values, 0, 0.0))
-    idx = np.arange(1, values.size + 1)
-    lo = np.maximum(idx - window, 0)
-    return (cumsum[idx] - cumsum[lo]) / (idx - lo)
+    sums = np.convolve(values, np.ones(window))[: values.size]  # sum of the last `window` points (fewer at first)
+    return sums / np.minimum(np.arange(1, values.size + 1), window)
 
 
 def _on_grid(curves: list[tuple[np.ndarray, np.ndarray]], grid: np.ndarray) -> np.ndarray:
