@@ -14,14 +14,11 @@ from flock_torchrl.envs.config import FlockingConfig
 from flock_torchrl.envs.kernel import Topology, WorldState, geometry, make_stepper, observe
 from flock_torchrl.envs.perception import observation_dim, other_pair_index
 from flock_torchrl.envs.render import draw_frame
+from flock_torchrl.envs.rewards import REWARD_TERM_KEYS
 from flock_torchrl.envs.spawn import draw_obstacles, draw_targets, start_positions
 
 logger = logging.getLogger(__name__)
 
-REWARD_TERM_KEYS = (
-    "reward_goal", "reward_separation", "reward_cohesion", "reward_obstacle", "reward_smooth", "reward_consensus",
-    "reward_wall", "reward_speed",
-)
 STATE_KEYS = ("robot_pos", "robot_vel", "obstacle_pos", "obstacle_vel", "target_pos")
 GROUP = "agents"
 RENDER_MODES = ("rgb_array",)

@@ -11,7 +11,8 @@ from pettingzoo import ParallelEnv
 from tensordict import TensorDictBase
 
 from flock_torchrl.envs.config import FlockingConfig
-from flock_torchrl.envs.flocking import RENDER_MODES, REWARD_TERM_KEYS, FlockingEnv
+from flock_torchrl.envs.flocking import RENDER_MODES, FlockingEnv
+from flock_torchrl.envs.rewards import REWARD_TERM_KEYS
 
 # The flat state's blocks, in order: the ("state", ...) entries of FlockingEnv.
 STATE_LAYOUT = ("robot_pos", "robot_vel", "obstacle_pos", "obstacle_vel", "target_pos", "step_count")

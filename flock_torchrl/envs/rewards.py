@@ -30,6 +30,12 @@ from flock_torchrl.envs.config import FlockingConfig, RewardConfig
 from flock_torchrl.envs.dynamics import planar_norm
 from flock_torchrl.envs.perception import pairwise_offsets
 
+# The unweighted terms as reported under ``("agents", "info")`` every step, in the order of eq. (12) and ours after.
+REWARD_TERM_KEYS = (
+    "reward_goal", "reward_separation", "reward_cohesion", "reward_obstacle", "reward_smooth", "reward_consensus",
+    "reward_wall", "reward_speed",
+)
+
 
 def goal_term(dist_to_target: torch.Tensor, rho_g: float, r_goal: float) -> torch.Tensor:
     """Eq. (13): ``r_goal`` inside the target radius ρ_g, ``-‖p_i - g‖`` outside."""
