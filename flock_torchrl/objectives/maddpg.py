@@ -2,20 +2,24 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictParams
+from tensordict.nn import TensorDictModuleBase, TensorDictParams
 from tensordict.utils import NestedKey, unravel_key
 from torch import nn
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import ValueEstimators
 
-from flock_torchrl.modules.actors import TanhBoundedActor
-from flock_torchrl.modules.critics import CentralizedCritic
+from flock_torchrl.objectives.maddpg_networks import (
+    AgentwiseNetworks,
+    TensorDictNetworks,
+    find_n_agents,
+    project_modules,
+)
 
 __all__ = ["MADDPGLoss"]
 
@@ -30,10 +34,10 @@ class MADDPGLoss(LossModule):
       ``mean_k w_k δ_k²`` with ``w`` the importance weights of a prioritized sampler (1 when absent).
       Truncation is not a terminal: a truncated transition bootstraps.
     * actor (eq. (7)): ``-mean Q_i(x, a_1, .., μ_i(o_i), .., a_N) + c · mean(param_i²)`` where only ``a_i`` is
-      replaced by the policy output, the other agents' actions come from the batch, ``param_i`` is actor
-      ``i``'s pre-``tanh`` output (openai/maddpg's regularizer, ``c = actor_regularization``) and the critic is
-      evaluated with detached parameters (as in TorchRL's ``DDPGLoss``), so the gradient reaches actor ``i``
-      only.
+      replaced by the policy output, the other agents' actions come from the batch (detached), ``param_i`` is
+      actor ``i``'s pre-``tanh`` output (openai/maddpg's regularizer, ``c = actor_regularization``) and the
+      critic is evaluated with detached parameters (as in TorchRL's ``DDPGLoss``), so the gradient reaches
+      actor ``i`` only.
 
     Target parameters are created by :meth:`~torchrl.objectives.LossModule.convert_to_functional` and are
     updated by :class:`torchrl.objectives.SoftUpdate` (``SoftUpdate(loss, tau=0.01)``).
@@ -56,20 +60,50 @@ class MADDPGLoss(LossModule):
     networks change only at ``SoftUpdate``): compute them once with :meth:`target_next_action` and pass them
     as ``next_action`` to :meth:`value_loss`; the result is bit-for-bit the same.
 
+    **Which networks.** Two kinds are accepted, with the same losses (to float rounding) on the same weights:
+
+    * the project's modules, from :func:`~flock_torchrl.modules.make_maddpg_actor` and
+      :func:`~flock_torchrl.modules.make_maddpg_critic` (the default fast path): agent ``i``'s loss runs agent
+      ``i``'s network alone, and :meth:`actor_params` / :meth:`critic_params` are agent ``i``'s own tensors.
+    * any other actor / critic ``TensorDictModule`` or ``TensorDictSequential``, e.g. TorchRL's
+      ``ProbabilisticActor`` with ``TanhDelta`` (or an ``Actor``) over a decentralized ``MultiAgentMLP``, and a
+      ``ValueOperator`` over a centralized ``MultiAgentMLP``. The actor runs in deterministic mode on the keys
+      it reads and must write ``action`` ``[*B, N, action_dim]`` (and ``param``, the pre-squash output, for
+      the regularizer; a ``ProbabilisticActor`` writes it as its distribution parameter); the critic reads
+      the observations and actions of all agents and must write ``state_action_value`` ``[*B, N, 1]``. Both
+      networks run whole and agent ``i``'s slice of their outputs is used. Their parameters are usually
+      stacked over agents, so :meth:`actor_params` / :meth:`critic_params` return **all** the network's
+      parameters for every agent; agent ``i``'s losses leave a zero gradient outside agent ``i``'s slice. A
+      per-agent optimizer built on them (:class:`~flock_torchrl.objectives.MADDPGOptimizers` then keeps a
+      single one, as for shared parameters) applies the same gradient as the fast path; a stateful optimizer
+      such as Adam still moves the other agents' slices by their running moments.
+
+    ``TanhDelta`` computes ``c + s · tanh(param + c)`` for the box ``[c - s, c + s]``, where the project's actor
+    computes ``c + s · tanh(param)``: the two agree for symmetric bounds (the flocking env's), and otherwise
+    after shifting the last bias by ``-c``.
+
     Args:
-        actor_network: the policy from :func:`~flock_torchrl.modules.make_maddpg_actor` (a
-            ``TensorDictModule`` whose ``.module`` is a :class:`~flock_torchrl.modules.TanhBoundedActor`).
-        value_network: the critics from :func:`~flock_torchrl.modules.make_maddpg_critic` (a
-            ``TensorDictModule`` whose ``.module`` is a :class:`~flock_torchrl.modules.CentralizedCritic`).
+        actor_network: the policy: the project's (from :func:`~flock_torchrl.modules.make_maddpg_actor`) or
+            any ``TensorDictModule`` writing the ``action`` key (see above).
+        value_network: the critics: the project's (from :func:`~flock_torchrl.modules.make_maddpg_critic`)
+            or any ``TensorDictModule`` writing the ``state_action_value`` key (see above).
 
     Keyword Args:
         gamma: discount factor (0.95 in the paper and openai/maddpg).
         actor_regularization: coefficient of ``mean(param²)`` in the actor loss (1e-3 in openai/maddpg;
-            0 disables it).
+            0 disables it, as it must be for an actor that writes no ``param``).
         use_prioritized_weights: ``"auto"`` or ``True``: weight the critic loss by
             ``tensordict[priority_weight]`` when present; ``False``: ignore it.
+        n_agents: number of agents; by default read from the networks' submodules (``MultiAgentMLP``,
+            the project's modules). Required only when no submodule declares it.
+
+    Raises:
+        TypeError: if a network is not a ``TensorDictModuleBase``.
+        ValueError: for a bad hyperparameter, or networks that disagree on the number of agents.
 
     Examples:
+        The project's modules (fast path):
+
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl.data import Bounded
@@ -98,6 +132,29 @@ class MADDPGLoss(LossModule):
         ['loss_actor', 'loss_value']
         >>> batch["td_error"].shape
         torch.Size([32, 3])
+
+        TorchRL's stock modules (a ``MultiAgentMLP`` policy in a ``ProbabilisticActor`` with ``TanhDelta``, a
+        ``ValueOperator`` over a centralized ``MultiAgentMLP``):
+
+        >>> from tensordict.nn import TensorDictModule
+        >>> from torchrl.data import Composite
+        >>> from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhDelta, ValueOperator
+        >>> spec = Composite({("agents", "action"): Bounded(-1.0, 1.0, shape=(n, 2))})
+        >>> policy = ProbabilisticActor(
+        ...     TensorDictModule(MultiAgentMLP(obs_dim, 2, n, centralized=False, share_params=False),
+        ...                      in_keys=[("agents", "observation")], out_keys=[("agents", "param")]),
+        ...     spec=spec, in_keys=[("agents", "param")], out_keys=[("agents", "action")],
+        ...     distribution_class=TanhDelta, distribution_kwargs={"low": -1.0, "high": 1.0})
+        >>> q_values = ValueOperator(MultiAgentMLP(obs_dim + 2, 1, n, centralized=True, share_params=False),
+        ...                          in_keys=[("agents", "observation"), ("agents", "action")],
+        ...                          out_keys=[("agents", "state_action_value")])
+        >>> stock_loss = MADDPGLoss(policy, q_values, gamma=0.95)
+        >>> stock_loss.n_agents
+        3
+        >>> stock_loss.value_loss(batch, agent=1)[1].shape
+        torch.Size([32])
+        >>> stock_loss.actor_loss(batch, agent=1).shape
+        torch.Size([])
     """
 
     @dataclass
@@ -106,8 +163,10 @@ class MADDPGLoss(LossModule):
 
         Attributes:
             observation: per-agent observations ``[*B, N, obs_dim]``; the next ones are read at
-                ``("next", observation)``. Defaults to ``("agents", "observation")``.
-            action: per-agent actions ``[*B, N, action_dim]``. Defaults to ``("agents", "action")``.
+                ``("next", observation)``. Read by the project's modules; other networks read their own
+                ``in_keys`` (and the same keys under ``"next"``). Defaults to ``("agents", "observation")``.
+            action: per-agent actions ``[*B, N, action_dim]``, written by the actor and read by the critic.
+                Defaults to ``("agents", "action")``.
             reward: per-agent rewards, read at ``("next", reward)``, ``[*B, N, 1]``.
                 Defaults to ``("agents", "reward")``.
             done: read by nothing: ``done`` includes truncation, which must bootstrap. Kept for the TorchRL
@@ -117,6 +176,10 @@ class MADDPGLoss(LossModule):
             priority: where :meth:`forward` writes ``|δ|``, ``[*B, N]``. Defaults to ``"td_error"``.
             priority_weight: importance weights ``[*B]`` of a prioritized sampler.
                 Defaults to ``"priority_weight"``.
+            state_action_value: where a critic other than the project's writes ``Q`` ``[*B, N, 1]``.
+                Defaults to ``("agents", "state_action_value")``.
+            param: where an actor other than the project's writes its pre-squash output ``[*B, N, action_dim]``
+                (regularized with ``actor_regularization``). Defaults to ``("agents", "param")``.
         """
 
         observation: NestedKey = ("agents", "observation")
@@ -126,6 +189,8 @@ class MADDPGLoss(LossModule):
         terminated: NestedKey = "terminated"
         priority: NestedKey = "td_error"
         priority_weight: NestedKey = "priority_weight"
+        state_action_value: NestedKey = ("agents", "state_action_value")
+        param: NestedKey = ("agents", "param")
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
@@ -139,8 +204,8 @@ class MADDPGLoss(LossModule):
         "target_value",
     ]
 
-    actor_network: TensorDictModule
-    value_network: TensorDictModule
+    actor_network: TensorDictModuleBase
+    value_network: TensorDictModuleBase
     actor_network_params: TensorDictParams
     value_network_params: TensorDictParams
     target_actor_network_params: TensorDictParams
@@ -148,42 +213,48 @@ class MADDPGLoss(LossModule):
 
     def __init__(
         self,
-        actor_network: TensorDictModule,
-        value_network: TensorDictModule,
+        actor_network: TensorDictModuleBase,
+        value_network: TensorDictModuleBase,
         *,
         gamma: float = 0.95,
         actor_regularization: float = 1e-3,
         use_prioritized_weights: bool | str = "auto",
+        n_agents: int | None = None,
     ) -> None:
-        actor, critic = _unwrap(actor_network, TanhBoundedActor, "actor_network"), _unwrap(
-            value_network, CentralizedCritic, "value_network"
-        )
-        if actor.n_agents != critic.n_agents or actor.action_dim != critic.action_dim:
-            raise ValueError(
-                f"actor ({actor.n_agents} agents, action_dim {actor.action_dim}) and critic ({critic.n_agents} "
-                f"agents, action_dim {critic.action_dim}) disagree"
-            )
+        for name, network in (("actor_network", actor_network), ("value_network", value_network)):
+            if not isinstance(network, TensorDictModuleBase):
+                raise TypeError(
+                    f"{name} must be a TensorDictModule or TensorDictSequential, got {type(network).__name__}"
+                )
         if use_prioritized_weights not in (True, False, "auto"):
             raise ValueError(f"use_prioritized_weights must be True, False or 'auto', got {use_prioritized_weights!r}")
         if actor_regularization < 0:
             raise ValueError(f"actor_regularization must be non-negative, got {actor_regularization!r}")
+        project = project_modules(actor_network, value_network)
+        n_agents = _resolve_n_agents(n_agents, actor_network, value_network)
         super().__init__()
         self.gamma = _check_gamma(gamma)
         self.actor_regularization = float(actor_regularization)
         self.use_prioritized_weights = use_prioritized_weights
-        self.n_agents = actor.n_agents
+        self.n_agents = n_agents
         self.convert_to_functional(actor_network, "actor_network", create_target_params=True)
         self.convert_to_functional(value_network, "value_network", create_target_params=True)
-        # The loss calls its networks directly (no per-call to_module swap, see _params). Their parameters already
-        # are the objects held in *_params; binding the buffers too (action bounds, agent ids) lets .to(),
-        # dtype casts and load_state_dict reach the networks through *_params.
+        # The loss calls its networks directly (only target / detached evaluations swap parameters in). Their
+        # parameters already are the objects held in *_params; binding the buffers too (action bounds, agent ids)
+        # lets .to(), dtype casts and load_state_dict reach the networks through *_params.
         self.actor_network_params.to_module(self.actor_network)
         self.value_network_params.to_module(self.value_network)
-        # plain attributes (not submodules): their parameters are already owned by the *_params above
-        self.__dict__["_actor"] = actor
-        self.__dict__["_critic"] = critic
+        # a plain attribute (not a submodule): the parameters it reaches are already owned by the *_params above
+        self.__dict__["_agent_nets"] = (
+            AgentwiseNetworks(self, *project) if project is not None else TensorDictNetworks(self, n_agents)
+        )
         self._in_keys = None
         self._set_derived_keys()
+
+    @property
+    def uses_agentwise_networks(self) -> bool:
+        """Whether the loss runs the project's per-agent networks one agent at a time (the fast path)."""
+        return isinstance(self._agent_nets, AgentwiseNetworks)
 
     # ------------------------------------------------------------------ keys
     def _forward_value_estimator_keys(self, **kwargs: Any) -> None:
@@ -198,8 +269,11 @@ class MADDPGLoss(LossModule):
         self._key_next_terminated = unravel_key(("next", keys.terminated))
         self._key_priority = unravel_key(keys.priority)
         self._key_priority_weight = unravel_key(keys.priority_weight)
-        in_keys = [self._key_observation, self._key_action, self._key_next_observation, self._key_next_reward,
-                   self._key_next_terminated]
+        self._key_value = unravel_key(keys.state_action_value)
+        self._key_param = unravel_key(keys.param)
+        network_keys = self._agent_nets.network_in_keys()
+        next_keys = [unravel_key(("next", key)) for key in network_keys if key != self._key_action]
+        in_keys = [*network_keys, *next_keys, self._key_next_reward, self._key_next_terminated]
         if self.use_prioritized_weights:
             in_keys.append(self._key_priority_weight)
         self._in_keys = in_keys
@@ -231,47 +305,24 @@ class MADDPGLoss(LossModule):
 
     # ------------------------------------------------------- parameter groups
     def actor_params(self, agent: int) -> list[nn.Parameter]:
-        """Actor ``agent``'s parameters (one optimizer / grad-norm group per agent; shared if parameter sharing)."""
-        return self._actor.mlp.agent_parameters(agent)
+        """Actor ``agent``'s parameters, one optimizer / grad-norm group per agent.
+
+        The project's modules: agent ``agent``'s own tensors (the same for every agent with parameter sharing).
+        Other networks: every parameter of the actor network, whatever ``agent`` (their tensors are stacked
+        over agents; ``actor_loss(batch, agent)`` gives zero gradient outside agent ``agent``'s slice).
+        """
+        self._check_agent(agent)
+        return self._agent_nets.actor_params(agent)
 
     def critic_params(self, agent: int) -> list[nn.Parameter]:
-        """Critic ``agent``'s parameters (one optimizer / grad-norm group per agent; shared if parameter sharing)."""
-        return self._critic.mlp.agent_parameters(agent)
-
-    def _params(self) -> dict[str, list[list[torch.Tensor]]]:
-        """Per-agent target tensors, built once and erased by ``LossModule`` on ``.to()``/dtype casts."""
-        cache = self.__dict__.get("_cache_params")
-        if cache is None:
-            cache = self.__dict__["_cache_params"] = {
-                "target_actor": self._target_lists(self.actor_network_params, self.target_actor_network_params,
-                                                   self.actor_params),
-                "target_critic": self._target_lists(self.value_network_params, self.target_value_network_params,
-                                                    self.critic_params),
-            }
-        return cache
-
-    def _target_lists(
-        self,
-        params: TensorDictParams,
-        target_params: TensorDictParams,
-        agent_params: Callable[[int], list[nn.Parameter]],
-    ) -> list[list[torch.Tensor]]:
-        """For each agent, the target tensors that mirror ``agent_params(agent)``, matched by parameter key."""
-        key_of = {id(value): key for key, value in params.items(True, True)}
-        return [[target_params.get(key_of[id(p)]) for p in agent_params(agent)] for agent in range(self.n_agents)]
+        """Critic ``agent``'s parameters, one optimizer / grad-norm group per agent (as :meth:`actor_params`)."""
+        self._check_agent(agent)
+        return self._agent_nets.critic_params(agent)
 
     # ---------------------------------------------------------------- losses
     def target_next_action(self, tensordict: TensorDictBase) -> torch.Tensor:
         """Target actions ``μ'_j(o'_j)`` of all agents, ``[*B, N, action_dim]``, without gradient."""
-        return self._target_next_action(tensordict.get(self._key_next_observation))
-
-    def _target_next_action(self, next_observation: torch.Tensor) -> torch.Tensor:
-        targets = self._params()["target_actor"]
-        with torch.no_grad():
-            actions = [
-                self._actor.agent_forward(next_observation[..., j, :], j, targets[j])[0] for j in range(self.n_agents)
-            ]
-        return torch.stack(actions, dim=-2)
+        return self._agent_nets.target_next_action(tensordict)
 
     def value_loss(
         self,
@@ -298,8 +349,7 @@ class MADDPGLoss(LossModule):
     def _value_loss(
         self, tensordict: TensorDictBase, agent: int, next_action: torch.Tensor | None
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        observation = tensordict.get(self._key_observation)
-        next_observation = tensordict.get(self._key_next_observation)
+        nets = self._agent_nets
         reward = tensordict.get(self._key_next_reward)[..., agent, :]
         terminated = tensordict.get(self._key_next_terminated)
         if terminated.dtype != torch.bool:
@@ -308,13 +358,11 @@ class MADDPGLoss(LossModule):
             terminated = terminated[..., agent, :]
         with torch.no_grad():
             if next_action is None:
-                next_action = self._target_next_action(next_observation)
-            next_q = self._critic.agent_forward(
-                self._critic.joint_input(next_observation, next_action), agent, self._params()["target_critic"][agent]
-            )
+                next_action = nets.target_next_action(tensordict)
+            next_q = nets.target_value(tensordict, next_action, agent)
             # truncation bootstraps: only terminated zeroes the next value
             target = torch.add(reward, next_q.masked_fill(terminated, 0.0), alpha=self.gamma)
-        q = self._critic.agent_forward(self._critic.joint_input(observation, tensordict.get(self._key_action)), agent)
+        q = nets.value(tensordict, tensordict.get(self._key_action), agent)
         delta = (q - target).squeeze(-1)
         squared = delta.square()
         weight = self._priority_weight(tensordict, squared)
@@ -327,16 +375,20 @@ class MADDPGLoss(LossModule):
         return self._actor_loss(tensordict, agent)
 
     def _actor_loss(self, tensordict: TensorDictBase, agent: int) -> torch.Tensor:
-        observation = tensordict.get(self._key_observation)
-        action = tensordict.get(self._key_action)
-        policy_action, param = self._actor.agent_forward(observation[..., agent, :], agent)
+        nets = self._agent_nets
+        action = tensordict.get(self._key_action).detach()
+        policy_action, param = nets.policy_action(tensordict, agent)
         joint_action = torch.cat(
             [action[..., :agent, :], policy_action.unsqueeze(-2), action[..., agent + 1 :, :]], dim=-2
         )
-        critic_params = [p.detach() for p in self.critic_params(agent)]
-        q = self._critic.agent_forward(self._critic.joint_input(observation, joint_action), agent, critic_params)
+        q = nets.value(tensordict, joint_action, agent, detach_params=True)
         loss = -q.mean()
         if self.actor_regularization:
+            if param is None:
+                raise KeyError(
+                    f"actor_regularization={self.actor_regularization} squares the actor's pre-squash output, but "
+                    f"actor_network writes no {self._key_param!r}; set_keys(param=...) or actor_regularization=0"
+                )
             loss = loss + self.actor_regularization * param.square().mean()
         return loss
 
@@ -348,7 +400,7 @@ class MADDPGLoss(LossModule):
             and ``actor_loss_per_agent`` (``[N]``, detached), and ``pred_value`` / ``target_value`` (batch
             means, detached).
         """
-        next_action = self._target_next_action(tensordict.get(self._key_next_observation))
+        next_action = self._agent_nets.target_next_action(tensordict)
         value_losses, abs_td_errors, preds, targets, actor_losses = [], [], [], [], []
         for agent in range(self.n_agents):
             value_loss, abs_td_error, pred, target = self._value_loss(tensordict, agent, next_action)
@@ -392,20 +444,27 @@ class MADDPGLoss(LossModule):
             raise ValueError(f"agent must be an int in [0, {self.n_agents}), got {agent!r}")
 
     def load_state_dict(self, state_dict: Mapping[str, Any], *args: Any, **kwargs: Any) -> Any:
-        # assign=True may replace the target tensors that _params() holds
+        # assign=True may replace the target tensors that the agentwise evaluator caches
         out = super().load_state_dict(state_dict, *args, **kwargs)
         self._erase_cache()
         return out
 
 
-def _unwrap(network: TensorDictModule, module_class: type[nn.Module], name: str) -> nn.Module:
-    module = getattr(network, "module", None)
-    if not isinstance(network, TensorDictModule) or not isinstance(module, module_class):
-        raise TypeError(
-            f"{name} must be a TensorDictModule wrapping a {module_class.__name__} "
-            f"(see flock_torchrl.modules), got {type(network).__name__} wrapping {type(module).__name__}"
-        )
-    return module
+def _resolve_n_agents(
+    n_agents: int | None, actor_network: TensorDictModuleBase, value_network: TensorDictModuleBase
+) -> int:
+    """The number of agents: ``n_agents`` if given, checked against what the networks declare."""
+    declared = {"n_agents": n_agents, "actor_network": find_n_agents(actor_network),
+                "value_network": find_n_agents(value_network)}
+    known = {name: value for name, value in declared.items() if value is not None}
+    if len(set(known.values())) > 1:
+        raise ValueError(f"the number of agents disagrees: {known}")
+    if not known:
+        raise ValueError("no submodule of the networks declares n_agents; pass MADDPGLoss(..., n_agents=N)")
+    value = next(iter(known.values()))
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"n_agents must be a positive int, got {value!r}")
+    return value
 
 
 def _check_gamma(gamma: float) -> float:

@@ -8,7 +8,6 @@ import warnings
 import pytest
 import torch
 from tensordict import TensorDict
-from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.data import Bounded
 from torchrl.objectives import SoftUpdate
@@ -498,8 +497,8 @@ def test_make_value_estimator_sets_gamma() -> None:
 def test_validation_errors() -> None:
     actor = make_maddpg_actor(Bounded(-1.0, 1.0, shape=(2, ACT)), OBS)
     critic = make_maddpg_critic(2, OBS, ACT)
-    with pytest.raises(TypeError, match="TanhBoundedActor"):
-        MADDPGLoss(TensorDictModule(nn.Linear(OBS, ACT), ["o"], ["a"]), critic)
+    with pytest.raises(TypeError, match="actor_network must be a TensorDictModule"):
+        MADDPGLoss(nn.Linear(OBS, ACT), critic)
     with pytest.raises(ValueError, match="disagree"):
         MADDPGLoss(actor, make_maddpg_critic(3, OBS, ACT))
     with pytest.raises(ValueError, match="gamma"):

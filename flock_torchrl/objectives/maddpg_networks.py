@@ -1,0 +1,236 @@
+"""How :class:`~flock_torchrl.objectives.MADDPGLoss` evaluates agent ``i``'s actor and critic.
+
+Two evaluators share one interface:
+
+* :class:`AgentwiseNetworks`, for the project's own modules (a :class:`~flock_torchrl.modules.TanhBoundedActor`
+  and a :class:`~flock_torchrl.modules.CentralizedCritic`): it runs agent ``i``'s network alone
+  (``agent_forward``) with the online, target or detached tensors of that agent only.
+* :class:`TensorDictNetworks`, for any actor and critic ``TensorDictModule`` (TorchRL's ``Actor``,
+  ``ProbabilisticActor`` with ``TanhDelta``, ``ValueOperator`` over a ``MultiAgentMLP``, ...): it runs the
+  whole network on the keys it reads and takes agent ``i``'s slice of what it writes, swapping target or
+  detached parameters in with ``TensorDictParams.to_module``.
+
+Both compute the same quantities; the loss (the math of eq. (5)-(7) and (11)) is written once on top of them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey, unravel_key
+from torch import nn
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from flock_torchrl.modules.actors import TanhBoundedActor
+from flock_torchrl.modules.critics import CentralizedCritic
+
+if TYPE_CHECKING:
+    from flock_torchrl.objectives.maddpg import MADDPGLoss
+
+__all__ = ["AgentwiseNetworks", "TensorDictNetworks", "find_n_agents", "project_modules"]
+
+_TARGET_CACHE = "_cache_agentwise_targets"  # LossModule erases "_cache*" attributes on .to() / dtype casts
+
+
+def project_modules(
+    actor_network: nn.Module, value_network: nn.Module
+) -> tuple[TanhBoundedActor, CentralizedCritic] | None:
+    """The project's actor and critic modules inside the two networks, or ``None`` if either is something else."""
+    actor, critic = getattr(actor_network, "module", None), getattr(value_network, "module", None)
+    if isinstance(actor, TanhBoundedActor) and isinstance(critic, CentralizedCritic):
+        return actor, critic
+    return None
+
+
+def find_n_agents(network: nn.Module) -> int | None:
+    """The ``n_agents`` that the submodules of ``network`` declare (e.g. a ``MultiAgentMLP``), or ``None``.
+
+    Raises:
+        ValueError: if two submodules declare different numbers of agents.
+    """
+    found = {m.n_agents for m in network.modules() if isinstance(getattr(m, "n_agents", None), int)}
+    if len(found) > 1:
+        raise ValueError(f"the submodules of {type(network).__name__} declare different n_agents: {sorted(found)}")
+    return found.pop() if found else None
+
+
+class AgentwiseNetworks:
+    """Evaluates one agent's own network of a :class:`TanhBoundedActor` / :class:`CentralizedCritic` pair.
+
+    Agent ``i``'s parameters are separate tensors (:class:`~flock_torchrl.modules.PerAgentMLP`), so
+    :meth:`actor_params` / :meth:`critic_params` are clean per-agent groups and a loss for agent ``i`` costs one
+    agent's network, not ``N``.
+
+    Args:
+        loss: the loss that owns the parameters (online and target) and the tensordict keys.
+        actor: the loss's actor module. critic: the loss's critic module.
+    """
+
+    def __init__(self, loss: MADDPGLoss, actor: TanhBoundedActor, critic: CentralizedCritic) -> None:
+        if actor.n_agents != critic.n_agents or actor.action_dim != critic.action_dim:
+            raise ValueError(
+                f"actor ({actor.n_agents} agents, action_dim {actor.action_dim}) and critic ({critic.n_agents} "
+                f"agents, action_dim {critic.action_dim}) disagree"
+            )
+        self.loss, self.actor, self.critic = loss, actor, critic
+        self.n_agents = actor.n_agents
+
+    def actor_params(self, agent: int) -> list[nn.Parameter]:
+        return self.actor.mlp.agent_parameters(agent)
+
+    def critic_params(self, agent: int) -> list[nn.Parameter]:
+        return self.critic.mlp.agent_parameters(agent)
+
+    def network_in_keys(self) -> list[NestedKey]:
+        """The keys the networks read: the loss's observation and action keys."""
+        return [self.loss._key_observation, self.loss._key_action]
+
+    def _targets(self) -> dict[str, list[list[torch.Tensor]]]:
+        """Per-agent target tensors, built once; the cache goes with every ``.to()`` / dtype cast of the loss."""
+        loss = self.loss
+        cache = loss.__dict__.get(_TARGET_CACHE)
+        if cache is None:
+            cache = loss.__dict__[_TARGET_CACHE] = {
+                "actor": _target_lists(loss.actor_network_params, loss.target_actor_network_params, self.actor_params,
+                                       self.n_agents),
+                "critic": _target_lists(loss.value_network_params, loss.target_value_network_params,
+                                        self.critic_params, self.n_agents),
+            }
+        return cache
+
+    def target_next_action(self, tensordict: TensorDictBase) -> torch.Tensor:
+        next_observation = tensordict.get(self.loss._key_next_observation)
+        targets = self._targets()["actor"]
+        with torch.no_grad():
+            actions = [
+                self.actor.agent_forward(next_observation[..., j, :], j, targets[j])[0] for j in range(self.n_agents)
+            ]
+        return torch.stack(actions, dim=-2)
+
+    def target_value(self, tensordict: TensorDictBase, next_action: torch.Tensor, agent: int) -> torch.Tensor:
+        joint = self.critic.joint_input(tensordict.get(self.loss._key_next_observation), next_action)
+        return self.critic.agent_forward(joint, agent, self._targets()["critic"][agent])
+
+    def value(
+        self, tensordict: TensorDictBase, action: torch.Tensor, agent: int, *, detach_params: bool = False
+    ) -> torch.Tensor:
+        joint = self.critic.joint_input(tensordict.get(self.loss._key_observation), action)
+        params = [p.detach() for p in self.critic_params(agent)] if detach_params else None
+        return self.critic.agent_forward(joint, agent, params)
+
+    def policy_action(self, tensordict: TensorDictBase, agent: int) -> tuple[torch.Tensor, torch.Tensor]:
+        observation = tensordict.get(self.loss._key_observation)
+        return self.actor.agent_forward(observation[..., agent, :], agent)
+
+
+class TensorDictNetworks:
+    """Evaluates any actor / critic ``TensorDictModule`` and takes agent ``i``'s slice of its outputs.
+
+    The actor is run in deterministic mode (``ExplorationType.DETERMINISTIC``: a ``ProbabilisticActor`` with
+    ``TanhDelta`` returns its mode, exploration-noise modules add nothing) on the keys it reads, and must write
+    the loss's ``action`` key ``[*B, N, action_dim]``; if it also writes the ``param`` key (the distribution
+    parameter of a ``ProbabilisticActor``), that is what the actor regularizer squares. The critic is run on
+    the keys it reads, with the loss's ``action`` key replaced by the actions to evaluate, and must write the
+    ``state_action_value`` key ``[*B, N, 1]``. Next-step inputs are read under ``"next"``.
+
+    The parameters of such networks are usually stacked over agents (``MultiAgentMLP``): agent ``i`` owns a
+    slice of each tensor, not tensors of its own. :meth:`actor_params` / :meth:`critic_params` therefore return
+    every parameter of the network, for every agent; agent ``i``'s losses give zero gradient outside agent
+    ``i``'s slice.
+
+    Args:
+        loss: the loss that owns the parameters (online and target) and the tensordict keys.
+        n_agents: number of agents.
+    """
+
+    def __init__(self, loss: MADDPGLoss, n_agents: int) -> None:
+        self.loss = loss
+        self.n_agents = n_agents
+
+    def actor_params(self, agent: int) -> list[nn.Parameter]:
+        return _parameters(self.loss.actor_network_params)
+
+    def critic_params(self, agent: int) -> list[nn.Parameter]:
+        return _parameters(self.loss.value_network_params)
+
+    def network_in_keys(self) -> list[NestedKey]:
+        """The keys the two networks read (each once)."""
+        keys = [unravel_key(key) for key in (*self.loss.actor_network.in_keys, *self.loss.value_network.in_keys)]
+        return list(dict.fromkeys(keys))
+
+    def target_next_action(self, tensordict: TensorDictBase) -> torch.Tensor:
+        next_td = tensordict.get("next")
+        with torch.no_grad():
+            out = self._run_actor(next_td, self.loss.target_actor_network_params)
+        return self._read(out, self.loss._key_action, "actor_network", self.loss.actor_network)
+
+    def target_value(self, tensordict: TensorDictBase, next_action: torch.Tensor, agent: int) -> torch.Tensor:
+        values = self._run_critic(tensordict.get("next"), next_action, self.loss.target_value_network_params)
+        return values[..., agent, :]
+
+    def value(
+        self, tensordict: TensorDictBase, action: torch.Tensor, agent: int, *, detach_params: bool = False
+    ) -> torch.Tensor:
+        params = self.loss.value_network_params.detach() if detach_params else None
+        return self._run_critic(tensordict, action, params)[..., agent, :]
+
+    def policy_action(self, tensordict: TensorDictBase, agent: int) -> tuple[torch.Tensor, torch.Tensor | None]:
+        out = self._run_actor(tensordict, None)
+        action = self._read(out, self.loss._key_action, "actor_network", self.loss.actor_network)
+        param = out.get(self.loss._key_param, None)
+        return action[..., agent, :], None if param is None else param[..., agent, :]
+
+    def _run_actor(self, source: TensorDictBase, params: TensorDictBase | None) -> TensorDictBase:
+        actor = self.loss.actor_network
+        inputs = source.select(*actor.in_keys)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            if params is None:
+                return actor(inputs)
+            with params.to_module(actor):
+                return actor(inputs)
+
+    def _run_critic(
+        self, source: TensorDictBase, action: torch.Tensor, params: TensorDictBase | None
+    ) -> torch.Tensor:
+        critic = self.loss.value_network
+        inputs = source.select(*critic.in_keys, strict=False)
+        inputs.set(self.loss._key_action, action)
+        if params is None:
+            out = critic(inputs)
+        else:
+            with params.to_module(critic):
+                out = critic(inputs)
+        return self._read(out, self.loss._key_value, "value_network", critic)
+
+    def _read(self, out: TensorDictBase, key: NestedKey, name: str, network: TensorDictModuleBase) -> torch.Tensor:
+        """``out[key]``, checked to be ``[*B, n_agents, features]``."""
+        value = out.get(key, None)
+        if value is None:
+            raise KeyError(
+                f"{name} wrote no {key!r} (its out_keys are {network.out_keys}); rename with loss.set_keys(...)"
+            )
+        if value.ndim < 2 or value.shape[-2] != self.n_agents:
+            raise ValueError(
+                f"{name} wrote {key!r} of shape {tuple(value.shape)}; expected [..., {self.n_agents}, features]"
+            )
+        return value
+
+
+def _parameters(params: TensorDictBase) -> list[nn.Parameter]:
+    """The trainable leaves of a parameter TensorDict (its buffers left out), in key order."""
+    return [value for value in params.values(True, True) if isinstance(value, nn.Parameter)]
+
+
+def _target_lists(
+    params: TensorDictBase,
+    target_params: TensorDictBase,
+    agent_params: Callable[[int], list[nn.Parameter]],
+    n_agents: int,
+) -> list[list[torch.Tensor]]:
+    """For each agent, the target tensors that mirror ``agent_params(agent)``, matched by parameter key."""
+    key_of = {id(value): key for key, value in params.items(True, True)}
+    return [[target_params.get(key_of[id(p)]) for p in agent_params(agent)] for agent in range(n_agents)]
