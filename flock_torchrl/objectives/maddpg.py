@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -442,6 +443,20 @@ class MADDPGLoss(LossModule):
     def _check_agent(self, agent: int) -> None:
         if not isinstance(agent, int) or not 0 <= agent < self.n_agents:
             raise ValueError(f"agent must be an int in [0, {self.n_agents}), got {agent!r}")
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> MADDPGLoss:
+        """A copy whose networks run on the copy's parameters.
+
+        TensorDicts deep-copy as clones (outside ``memo``), so a plain deep copy would leave the copied networks
+        holding parameters that the copied ``*_params`` (what optimizers and ``SoftUpdate`` see) do not.
+        """
+        copied = type(self).__new__(type(self))
+        memo[id(self)] = copied
+        copied.__setstate__(copy.deepcopy(self.__dict__, memo))
+        copied.actor_network_params.to_module(copied.actor_network)
+        copied.value_network_params.to_module(copied.value_network)
+        copied._erase_cache()
+        return copied
 
     def load_state_dict(self, state_dict: Mapping[str, Any], *args: Any, **kwargs: Any) -> Any:
         # assign=True may replace the target tensors that the agentwise evaluator caches

@@ -9,6 +9,7 @@ so copying weights is a per-agent, per-layer assignment.
 
 from __future__ import annotations
 
+import copy
 import warnings
 
 import pytest
@@ -352,3 +353,20 @@ def test_a_network_that_writes_the_wrong_key_is_named() -> None:
         loss.value_loss(make_batch(), 0)
     loss.set_keys(state_action_value=("agents", "q"))
     assert torch.isfinite(loss.value_loss(make_batch(), 0)[0])
+
+
+@pytest.mark.parametrize("kind", ["project", "stock"])
+def test_a_deep_copy_runs_on_its_own_parameters(kind: str) -> None:
+    project, stock = matched_losses()
+    loss = project if kind == "project" else stock
+    copied = copy.deepcopy(loss)
+    batch = make_batch()
+    torch.testing.assert_close(copied.value_loss(batch, 1)[0], loss.value_loss(batch, 1)[0])
+    owned = {id(p) for p in copied.parameters()}
+    assert all(id(p) in owned for p in copied.actor_params(1) + copied.critic_params(1))
+    original = loss.value_loss(batch, 1)[0].detach()
+    optimizer = torch.optim.SGD(copied.critic_params(1), lr=0.1)
+    copied.value_loss(batch, 1)[0].backward()
+    optimizer.step()
+    assert copied.value_loss(batch, 1)[0] < original  # the copy's networks see the copy's update
+    assert torch.equal(loss.value_loss(batch, 1)[0].detach(), original)  # the original does not
