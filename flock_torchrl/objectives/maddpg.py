@@ -74,14 +74,15 @@ class MADDPGLoss(LossModule):
       the observations and actions of all agents and must write ``state_action_value`` ``[*B, N, 1]``. Both
       networks run whole and agent ``i``'s slice of their outputs is used. Their parameters are usually
       stacked over agents, so :meth:`actor_params` / :meth:`critic_params` return **all** the network's
-      parameters for every agent; agent ``i``'s losses leave a zero gradient outside agent ``i``'s slice. A
-      per-agent optimizer built on them (:class:`~flock_torchrl.objectives.MADDPGOptimizers` then keeps a
-      single one, as for shared parameters) applies the same gradient as the fast path; a stateful optimizer
-      such as Adam still moves the other agents' slices by their running moments.
+      parameters for every agent; agent ``i``'s losses leave a zero gradient outside agent ``i``'s slice.
+      :class:`~flock_torchrl.objectives.MADDPGOptimizers` then keeps one optimizer for all agents (as for
+      shared parameters) and clips agent ``i``'s gradient by its own norm: with plain SGD each agent's step is
+      exactly the fast path's; a stateful optimizer such as Adam shares its state over agents (one step count,
+      and the other agents' slices keep moving by their running moments).
 
     ``TanhDelta`` computes ``c + s · tanh(param + c)`` for the box ``[c - s, c + s]``, where the project's actor
-    computes ``c + s · tanh(param)``: the two agree for symmetric bounds (the flocking env's), and otherwise
-    after shifting the last bias by ``-c``.
+    computes ``c + s · tanh(param)``: the two agree for symmetric bounds (the flocking env's); otherwise they
+    agree after shifting the last bias by ``-c``, and the regularizer then squares the shifted ``param``.
 
     Args:
         actor_network: the policy: the project's (from :func:`~flock_torchrl.modules.make_maddpg_actor`) or

@@ -39,7 +39,15 @@ _TARGET_CACHE = "_cache_agentwise_targets"  # LossModule erases "_cache*" attrib
 def project_modules(
     actor_network: nn.Module, value_network: nn.Module
 ) -> tuple[TanhBoundedActor, CentralizedCritic] | None:
-    """The project's actor and critic modules inside the two networks, or ``None`` if either is something else."""
+    """The project's actor and critic modules inside the two networks, or ``None`` if either is something else.
+
+    Examples:
+        >>> from torchrl.data import Bounded
+        >>> from flock_torchrl.modules import make_maddpg_actor, make_maddpg_critic
+        >>> actor, critic = make_maddpg_actor(Bounded(-1.0, 1.0, shape=(2, 2)), 4), make_maddpg_critic(2, 4, 2)
+        >>> [type(m).__name__ for m in project_modules(actor, critic)]
+        ['TanhBoundedActor', 'CentralizedCritic']
+    """
     actor, critic = getattr(actor_network, "module", None), getattr(value_network, "module", None)
     if isinstance(actor, TanhBoundedActor) and isinstance(critic, CentralizedCritic):
         return actor, critic
@@ -51,6 +59,14 @@ def find_n_agents(network: nn.Module) -> int | None:
 
     Raises:
         ValueError: if two submodules declare different numbers of agents.
+
+    Examples:
+        >>> from torch import nn
+        >>> from torchrl.modules import MultiAgentMLP
+        >>> find_n_agents(nn.Sequential(MultiAgentMLP(4, 2, 3, centralized=False, share_params=False), nn.Tanh()))
+        3
+        >>> find_n_agents(nn.Linear(4, 2)) is None
+        True
     """
     found = {m.n_agents for m in network.modules() if isinstance(getattr(m, "n_agents", None), int)}
     if len(found) > 1:
@@ -80,9 +96,11 @@ class AgentwiseNetworks:
         self.n_agents = actor.n_agents
 
     def actor_params(self, agent: int) -> list[nn.Parameter]:
+        """Agent ``agent``'s own actor tensors."""
         return self.actor.mlp.agent_parameters(agent)
 
     def critic_params(self, agent: int) -> list[nn.Parameter]:
+        """Agent ``agent``'s own critic tensors."""
         return self.critic.mlp.agent_parameters(agent)
 
     def network_in_keys(self) -> list[NestedKey]:
@@ -103,6 +121,7 @@ class AgentwiseNetworks:
         return cache
 
     def target_next_action(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """Every agent's target action at the next observation, ``[*B, N, action_dim]``, without gradient."""
         next_observation = tensordict.get(self.loss._key_next_observation)
         targets = self._targets()["actor"]
         with torch.no_grad():
@@ -112,17 +131,23 @@ class AgentwiseNetworks:
         return torch.stack(actions, dim=-2)
 
     def target_value(self, tensordict: TensorDictBase, next_action: torch.Tensor, agent: int) -> torch.Tensor:
+        """Target ``Q'_agent`` at the next observations and ``next_action``, ``[*B, 1]`` (call under no_grad)."""
         joint = self.critic.joint_input(tensordict.get(self.loss._key_next_observation), next_action)
         return self.critic.agent_forward(joint, agent, self._targets()["critic"][agent])
 
     def value(
         self, tensordict: TensorDictBase, action: torch.Tensor, agent: int, *, detach_params: bool = False
     ) -> torch.Tensor:
+        """``Q_agent`` at the batch's observations and ``action`` ``[*B, N, action_dim]``, ``[*B, 1]``.
+
+        ``detach_params`` evaluates it with detached parameters (the gradient reaches ``action`` only).
+        """
         joint = self.critic.joint_input(tensordict.get(self.loss._key_observation), action)
         params = [p.detach() for p in self.critic_params(agent)] if detach_params else None
         return self.critic.agent_forward(joint, agent, params)
 
     def policy_action(self, tensordict: TensorDictBase, agent: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Agent ``agent``'s online action and pre-squash output, each ``[*B, action_dim]``."""
         observation = tensordict.get(self.loss._key_observation)
         return self.actor.agent_forward(observation[..., agent, :], agent)
 
@@ -152,9 +177,11 @@ class TensorDictNetworks:
         self.n_agents = n_agents
 
     def actor_params(self, agent: int) -> list[nn.Parameter]:
+        """Every parameter of the actor network (the same list for every agent)."""
         return _parameters(self.loss.actor_network_params)
 
     def critic_params(self, agent: int) -> list[nn.Parameter]:
+        """Every parameter of the critic network (the same list for every agent)."""
         return _parameters(self.loss.value_network_params)
 
     def network_in_keys(self) -> list[NestedKey]:
@@ -163,22 +190,26 @@ class TensorDictNetworks:
         return list(dict.fromkeys(keys))
 
     def target_next_action(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """The target actor's actions on the ``"next"`` inputs, ``[*B, N, action_dim]``, without gradient."""
         next_td = tensordict.get("next")
         with torch.no_grad():
             out = self._run_actor(next_td, self.loss.target_actor_network_params)
         return self._read(out, self.loss._key_action, "actor_network", self.loss.actor_network)
 
     def target_value(self, tensordict: TensorDictBase, next_action: torch.Tensor, agent: int) -> torch.Tensor:
+        """Target ``Q'_agent`` on the ``"next"`` inputs and ``next_action``, ``[*B, 1]`` (call under no_grad)."""
         values = self._run_critic(tensordict.get("next"), next_action, self.loss.target_value_network_params)
         return values[..., agent, :]
 
     def value(
         self, tensordict: TensorDictBase, action: torch.Tensor, agent: int, *, detach_params: bool = False
     ) -> torch.Tensor:
+        """``Q_agent`` on the batch's inputs with ``action`` in place of the batch's, ``[*B, 1]``."""
         params = self.loss.value_network_params.detach() if detach_params else None
         return self._run_critic(tensordict, action, params)[..., agent, :]
 
     def policy_action(self, tensordict: TensorDictBase, agent: int) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Agent ``agent``'s slice of the online actor's action and ``param`` outputs (``None`` if not written)."""
         out = self._run_actor(tensordict, None)
         action = self._read(out, self.loss._key_action, "actor_network", self.loss.actor_network)
         param = out.get(self.loss._key_param, None)

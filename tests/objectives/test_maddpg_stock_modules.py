@@ -86,8 +86,8 @@ def copy_weights(project: TensorDictBase, stock: TensorDictBase, project_prefix:
 
     ``bias_shift`` ``[N, out]`` is added to the last layer's bias (see ``test_tanh_delta_centres_...``).
     """
-    layers = sorted({key[len(stock_prefix)] for key in stock.keys(True, True) if key[: len(stock_prefix)] == stock_prefix},
-                    key=int)
+    depth = len(stock_prefix)
+    layers = sorted({key[depth] for key in stock.keys(True, True) if key[:depth] == stock_prefix}, key=int)
     with torch.no_grad():
         for layer in layers:
             for name in ("weight", "bias"):
