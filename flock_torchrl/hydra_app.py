@@ -1,6 +1,7 @@
 """Hydra plumbing shared by the entry points: the schema, the resolvers, the config path."""
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from omegaconf import OmegaConf
@@ -12,8 +13,17 @@ CONFIG_PATH = str(Path(__file__).resolve().parent.parent / "conf")
 
 
 def _run_dir(resume: str | None, default: str) -> str:
-    """A resumed run writes into its own directory; a new one into ``default``."""
-    return str(resume) if resume else default
+    """A resumed run writes into its own directory, which must exist; a new one into ``default``.
+
+    Hydra creates the run directory before the job starts, so a missing ``resume`` directory is refused here,
+    in one line and with exit status 2, before anything is created.
+    """
+    if not resume:
+        return default
+    if not Path(str(resume)).is_dir():
+        print(f"error: resume directory {str(resume)!r} does not exist (or is not a directory)", file=sys.stderr)
+        raise SystemExit(2)
+    return str(resume)
 
 
 def _hydra_subdir(resume: str | None) -> str:

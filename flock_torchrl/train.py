@@ -1,4 +1,11 @@
-"""``flock-train``: PER-MADDPG / MADDPG training, composed by Hydra (SPEC §4).
+"""``flock-train``: PER-MADDPG / MADDPG training, composed by Hydra.
+
+A run owns its directory: while it writes there it holds an exclusive lock on ``D/.lock`` (``fcntl.flock``,
+released when the process ends, by SIGKILL too), and a second ``flock-train`` into ``D`` stops at once naming
+the holder's pid. ``resume=D`` continues ``D`` from ``D/checkpoints/last.pt`` exactly (see
+:class:`~flock_torchrl.trainers.maddpg_trainer.MADDPGTrainer`); it may only lengthen the run and change its
+logging, evaluation and checkpoint cadence (:data:`RESUMABLE_KEYS`, :data:`RESUMABLE_GROUPS`): any other
+override is refused in one line naming it.
 
 Examples::
 
@@ -6,58 +13,225 @@ Examples::
     flock-train experiment=smoke hydra.run.dir=/tmp/run
     flock-train -m algorithm=maddpg,per_maddpg env=free,static,dynamic seed=0,1,2
     flock-train resume=/tmp/run                   # continue from /tmp/run/checkpoints/last.pt
+    flock-train resume=/tmp/run train.episodes=120000 logger=csv
 """
 from __future__ import annotations
 
+import fcntl
 import logging
+import os
 import sys
+from collections.abc import Collection, Sequence
 from pathlib import Path
+from typing import Any, NoReturn
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.core.override_parser.types import Override, OverrideType
 from omegaconf import DictConfig, OmegaConf
-from tqdm.auto import tqdm
 
 from flock_torchrl.config import validate_config
-from flock_torchrl.hydra_app import CONFIG_PATH, setup
+from flock_torchrl.hydra_app import CONFIG_PATH, _run_dir, setup
 from flock_torchrl.trainers.checkpoint import CheckpointError, load_checkpoint
 
 logger = logging.getLogger("flock_torchrl.train")
 
+# What a resumed run may change: its length, its logging, its evaluation and checkpoint cadence. Everything else
+# (env, algorithm, replay, model, seed, device, threads) is fixed by the checkpoint it continues.
+RESUMABLE_KEYS = (
+    "train.episodes", "train.progress", "train.eval_every", "train.figure_every",
+    "train.checkpoint_every", "train.keep_checkpoints", "train.save_buffer",
+)
+RESUMABLE_GROUPS = ("logger",)  # the group choice and every key under it
+LOCK_NAME = ".lock"
 
-def resumed_config(cfg: DictConfig) -> tuple[DictConfig, dict]:
-    """The saved run's config (with this command's other overrides applied) and its checkpoint."""
-    path = Path(cfg.resume) / "checkpoints" / "last.pt"
-    payload = load_checkpoint(path, map_location=cfg.device)
-    # Start from today's schema and defaults so that keys added since the run started get their defaults.
+_held: dict[Path, int] = {}  # run directory -> file descriptor holding its lock, for the life of the process
+
+
+class RunDirInUseError(RuntimeError):
+    """Another live process holds the run directory's lock."""
+
+
+# --------------------------------------------------------------------------- the run directory's lock
+def hold_run_dir(run_dir: str | Path) -> Path:
+    """Takes the exclusive lock of ``run_dir`` (creating it) for this process; a no-op when already held.
+
+    Raises:
+        RunDirInUseError: another process holds it (the message names its pid).
+        OSError: the directory or its lock file cannot be created (read-only, not a directory).
+
+    Examples:
+        >>> import tempfile
+        >>> with tempfile.TemporaryDirectory() as d:
+        ...     (hold_run_dir(d) / ".lock").read_text().strip() == str(os.getpid())
+        ...     release_run_dir(d)
+        True
+    """
+    path = Path(run_dir).resolve()
+    if path in _held:
+        return path
+    path.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.read(fd, 32).decode(errors="replace").strip() or "unknown"
+        os.close(fd)
+        raise RunDirInUseError(f"run directory {str(path)!r} is in use by process {holder} (it holds "
+                               f"{str(path / LOCK_NAME)!r}); wait for it to finish or stop it") from None
+    os.ftruncate(fd, 0)
+    os.write(fd, f"{os.getpid()}\n".encode())
+    _held[path] = fd
+    return path
+
+
+def release_run_dir(run_dir: str | Path) -> None:
+    """Releases :func:`hold_run_dir`'s lock (the process's end releases it too)."""
+    fd = _held.pop(Path(run_dir).resolve(), None)
+    if fd is not None:
+        os.close(fd)
+
+
+def _fail(message: str) -> NoReturn:
+    logger.error("%s", message)
+    print(f"error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def _claim(run_dir: str | Path) -> None:
+    """:func:`hold_run_dir` for the command line: one line and exit status 2 instead of a traceback."""
+    try:
+        hold_run_dir(run_dir)
+    except RunDirInUseError as error:
+        _fail(str(error))
+    except OSError as error:
+        _fail(f"cannot write run directory {str(run_dir)!r}: {error.strerror or error}")
+
+
+def _claimed_run_dir(resume: str | None, default: str) -> str:
+    """The ``run_dir`` resolver of flock-train: locks the directory before Hydra writes anything into it."""
+    run_dir = _run_dir(resume, default)
+    _claim(run_dir)
+    return run_dir
+
+
+def _claim_explicit_run_dir(argv: Sequence[str]) -> None:
+    """Locks a literal ``hydra.run.dir=D`` of a single run before Hydra writes ``D/.hydra`` (the resolver that
+    locks the default directory is not called then)."""
+    if {"-m", "--multirun"} & set(argv):
+        return
+    candidates = [arg for arg in argv if "=" in arg and not arg.startswith("-")]
+    try:
+        overrides = OverridesParser.create().parse_overrides(candidates)
+    except Exception:  # noqa: BLE001 - malformed overrides are Hydra's to report
+        return
+    for override in overrides:
+        value = override.value()
+        if override.key_or_group == "hydra.run.dir" and isinstance(value, str) and "${" not in value:
+            _claim(value)
+
+
+# --------------------------------------------------------------------------- resume
+def resumed_config(cfg: DictConfig, overrides: Sequence[str], groups: Collection[str]) -> tuple[DictConfig, dict]:
+    """The config of the run in ``cfg.resume`` and its last checkpoint, with the overrides resume honours.
+
+    Args:
+        cfg: this command's composed config (its overrides applied).
+        overrides: this command's override strings (``resume=...`` and ``hydra.*`` are skipped).
+        groups: the config group names (Hydra's ``runtime.choices`` keys), to tell ``experiment=quick`` from a key.
+
+    Raises:
+        ValueError: an override that resume cannot honour (one line naming it), or fewer ``train.episodes`` than
+            the run has done.
+        CheckpointError: ``last.pt`` is missing, corrupt or foreign.
+
+    Examples:
+        >>> # resumed_config(cfg, ["resume=D", "train.episodes=120"], HydraConfig.get().runtime.choices)
+    """
+    run_dir = Path(cfg.resume)
+    payload = load_checkpoint(run_dir / "checkpoints" / "last.pt", map_location="cpu")
     saved_values = OmegaConf.create(payload["config"])
-    saved = cfg.copy()
-    saved.merge_with(saved_values)
-    saved.replay.sampler = saved_values.replay.sampler  # a different sampler's arguments must not mix in
-    overrides = [o for o in HydraConfig.get().overrides.task if not o.startswith(("resume=", "hydra."))]
-    saved.merge_with(OmegaConf.from_dotlist([o.lstrip("+") for o in overrides if "=" in o and "/" not in o.split("=")[0]]))
-    saved.resume = str(cfg.resume)
-    return saved, payload
+    refused = [reason for reason in (_refusal(o, cfg, saved_values, groups, _saved_choices(run_dir))
+                                     for o in _parse(overrides)) if reason]
+    if refused:
+        fixed = "it is" if len(refused) == 1 else "they are"
+        raise ValueError(f"resume cannot change {', '.join(refused)}: {fixed} fixed by the run's checkpoint; "
+                         "start a new run instead")
+    # Today's schema and defaults first, so that keys added since the run started get their defaults.
+    resumed = cfg.copy()
+    resumed.merge_with(saved_values)
+    resumed.replay.sampler = saved_values.replay.sampler  # a different sampler's arguments must not mix in
+    for group in RESUMABLE_GROUPS:
+        resumed[group] = cfg[group]
+    for key in RESUMABLE_KEYS:
+        OmegaConf.update(resumed, key, OmegaConf.select(cfg, key), merge=False)
+    resumed.resume = str(cfg.resume)
+    done = int(payload["counters"]["episodes"])
+    if resumed.train.episodes < done:
+        raise ValueError(f"resume cannot lower train.episodes to {resumed.train.episodes}: the run has already "
+                         f"done {done} episodes")
+    return resumed, payload
 
 
+def _parse(overrides: Sequence[str]) -> list[Override]:
+    parsed = OverridesParser.create().parse_overrides(list(overrides))
+    return [o for o in parsed if o.key_or_group != "resume" and not o.key_or_group.startswith(("hydra.", "hydra/"))]
+
+
+def _refusal(override: Override, cfg: DictConfig, saved: DictConfig, groups: Collection[str],
+             saved_choices: dict[str, str]) -> str | None:
+    """Why resume cannot honour ``override`` (``'name (old -> new)'``), or ``None`` when it can."""
+    key = override.key_or_group
+    if key.split(".")[0] in RESUMABLE_GROUPS or key in RESUMABLE_KEYS:
+        return None
+    if override.type == OverrideType.DEL:
+        return f"{key} (deleting it)"
+    if key in groups:
+        new, old = str(override.value()), saved_choices.get(key)
+        return None if new == old else f"{key} ({old or 'unknown'} -> {new})"
+    new, old = _plain(OmegaConf.select(cfg, key)), _plain(OmegaConf.select(saved, key))
+    return None if new == old else f"{key} ({old} -> {new})"
+
+
+def _plain(value: Any) -> Any:
+    return OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value) else value
+
+
+def _saved_choices(run_dir: Path) -> dict[str, str]:
+    """The group choices the run was composed with (Hydra's ``.hydra/hydra.yaml``), empty when unknown."""
+    path = run_dir / ".hydra" / "hydra.yaml"
+    if not path.is_file():
+        return {}
+    choices = OmegaConf.select(OmegaConf.load(path), "hydra.runtime.choices", default=None)
+    return {} if choices is None else {str(k): str(v) for k, v in OmegaConf.to_container(choices).items()}
+
+
+# --------------------------------------------------------------------------- the job
 def run(cfg: DictConfig) -> dict[str, float]:
+    from tqdm.auto import tqdm
+
     from flock_torchrl.trainers.maddpg_trainer import MADDPGTrainer
 
     payload = None
+    hydra_cfg = HydraConfig.get()
     if cfg.resume:
-        cfg, payload = resumed_config(cfg)
+        cfg, payload = resumed_config(cfg, hydra_cfg.overrides.task, hydra_cfg.runtime.choices)
     validate_config(cfg)
-    run_dir = Path(cfg.resume) if cfg.resume else Path(HydraConfig.get().runtime.output_dir)
-    trainer = MADDPGTrainer(cfg, run_dir)
-    if payload is not None:
-        trainer.load_state(payload)
-        logger.info("resumed %s at episode %d", run_dir, trainer.counters.episodes)
-    progress = tqdm(total=cfg.train.episodes, initial=trainer.counters.episodes, unit="ep",
-                    desc=f"{cfg.algorithm.name}/{cfg.env.scenario}", disable=not cfg.train.progress,
-                    dynamic_ncols=True, mininterval=1.0)
-    with progress:
-        metrics = trainer.train(progress)
-    trainer.logger.close()
+    run_dir = Path(cfg.resume) if cfg.resume else Path(hydra_cfg.runtime.output_dir)
+    hold_run_dir(run_dir)
+    try:
+        trainer = MADDPGTrainer(cfg, run_dir, resume=payload)
+        if payload is not None:
+            logger.info("resumed %s at episode %d", run_dir, trainer.counters.episodes)
+        progress = tqdm(total=cfg.train.episodes, initial=trainer.counters.episodes, unit="ep",
+                        desc=f"{cfg.algorithm.name}/{cfg.env.scenario}", disable=not cfg.train.progress,
+                        dynamic_ncols=True, mininterval=1.0)
+        with progress:
+            metrics = trainer.train(progress)
+        trainer.logger.close()
+    finally:
+        release_run_dir(run_dir)
     logger.info("final evaluation: %s", metrics)
     return metrics
 
@@ -66,15 +240,17 @@ def run(cfg: DictConfig) -> dict[str, float]:
 def _main(cfg: DictConfig) -> float:
     try:
         metrics = run(cfg)
-    except (CheckpointError, ValueError) as error:
-        logger.error("%s", error)
-        print(f"error: {error}", file=sys.stderr)
-        raise SystemExit(2) from None
+    except (CheckpointError, RunDirInUseError, ValueError) as error:
+        _fail(str(error))
+    except OSError as error:
+        _fail(f"cannot write {str(error.filename)!r}: {error.strerror or error}")
     return float(metrics.get("episode_return", 0.0))
 
 
 def main() -> None:
     setup()
+    OmegaConf.register_new_resolver("run_dir", _claimed_run_dir, replace=True)
+    _claim_explicit_run_dir(sys.argv[1:])
     _main()
 
 

@@ -1,6 +1,7 @@
 """Checkpoints: written atomically, read with ``torch.load(weights_only=True)``, checked before use."""
 from __future__ import annotations
 
+import contextlib
 import os
 import pickle
 import zipfile
@@ -8,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDict
+from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import PrioritizedSampler
 
@@ -21,15 +22,32 @@ class CheckpointError(RuntimeError):
 
 
 def save_checkpoint(payload: dict[str, Any], path: str | Path) -> Path:
-    """Writes ``payload`` to ``path`` atomically: a crash mid-write leaves the previous file intact."""
+    """Writes ``payload`` to ``path`` atomically: a crash mid-write leaves the previous file intact.
+
+    The payload goes to ``.<name>.tmp`` next to ``path``, is flushed to disk, then renamed over ``path``. A
+    failed write (read-only directory, full disk) removes the temporary file, keeps the previous ``path`` and
+    raises :class:`CheckpointError` naming the path and the reason.
+
+    Examples:
+        >>> import tempfile
+        >>> with tempfile.TemporaryDirectory() as d:
+        ...     path = save_checkpoint({"counters": {"episodes": 3}}, Path(d) / "last.pt")
+        ...     load_checkpoint(path)["counters"]
+        {'episodes': 3}
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as handle:
-        torch.save({"format": FORMAT, "version": VERSION, **payload}, handle)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(tmp, "wb") as handle:
+            torch.save({"format": FORMAT, "version": VERSION, **payload}, handle)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except OSError as error:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        raise CheckpointError(f"cannot write checkpoint {str(path)!r}: {error.strerror or error}") from None
     return path
 
 
@@ -100,3 +118,52 @@ def load_sampler_state(sampler: Any, state: dict[str, Any]) -> None:
     if state["kind"] != type(sampler).__name__:
         raise CheckpointError(f"checkpoint holds a {state['kind']} sampler state; this run uses {type(sampler).__name__}")
     sampler.load_state_dict(state["state"])
+
+
+# --------------------------------------------------------------------------- env and tensordicts
+# FlockingEnv's true state in its own (env-last) layout, restored as saved so that the next step is bit-identical.
+_ENV_TENSORS = ("_pos", "_vel", "_obstacle_pos", "_obstacle_vel", "_target", "_steps")
+
+
+def env_state(env: Any) -> dict[str, Any]:
+    """A :class:`~flock_torchrl.envs.FlockingEnv`'s full state: robots, obstacles, targets, step counts, the
+    last reward terms and its generator (what ``step`` reads next), without resetting anything."""
+    return {
+        **{name: getattr(env, name) for name in _ENV_TENSORS},
+        "info": dict(env._info),
+        "rng": env.rng.get_state(),
+    }
+
+
+def load_env_state(env: Any, state: dict[str, Any]) -> None:
+    """Puts :func:`env_state` back into ``env`` (same batch size and config), without calling ``reset``."""
+    for name in _ENV_TENSORS:
+        current, saved = getattr(env, name), state[name]
+        if saved.shape != current.shape:
+            raise CheckpointError(f"checkpoint env state {name} has shape {list(saved.shape)}; "
+                                  f"this env has {list(current.shape)}")
+        setattr(env, name, saved.to(device=current.device, dtype=current.dtype))
+    env._info = {key: value.to(env.device) for key, value in state["info"].items()}
+    env._refresh_public_world()
+    env.rng.set_state(state["rng"].cpu())
+
+
+def tensordict_state(td: TensorDictBase) -> dict[str, Any]:
+    """A TensorDict as nested plain dicts that keep every level's batch size (``weights_only``-safe).
+
+    Examples:
+        >>> td = TensorDict({"agents": TensorDict({"obs": torch.zeros(2, 3, 4)}, [2, 3])}, [2])
+        >>> tensordict_from_state(tensordict_state(td))["agents"].batch_size
+        torch.Size([2, 3])
+    """
+    entries = {key: tensordict_state(value) if is_tensor_collection(value) else value for key, value in td.items()}
+    return {"batch_size": list(td.batch_size), "entries": entries}
+
+
+def tensordict_from_state(state: dict[str, Any], device: str | torch.device | None = None) -> TensorDict:
+    """Rebuilds the TensorDict of :func:`tensordict_state`."""
+    entries = {
+        key: tensordict_from_state(value, device) if isinstance(value, dict) else value
+        for key, value in state["entries"].items()
+    }
+    return TensorDict(entries, batch_size=state["batch_size"], device=device)

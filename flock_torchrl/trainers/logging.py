@@ -2,11 +2,13 @@
 from __future__ import annotations
 
 import logging
+import os
 from pathlib import Path
 from typing import Any, Mapping
 
 from matplotlib.figure import Figure
 from omegaconf import DictConfig, OmegaConf
+from torchrl.record.loggers import CSVLogger, TensorboardLogger
 
 logger = logging.getLogger(__name__)
 
@@ -17,24 +19,48 @@ class RunLogger:
     ``backend="tensorboard"`` writes event files to ``<run_dir>/tensorboard``; ``"csv"`` writes TorchRL's CSV
     logs to ``<run_dir>/csv``; ``"none"`` logs nothing. Figures are always saved as PNG under
     ``<run_dir>/figures`` and, with TensorBoard, also added to the event file.
+
+    ``resume_step`` is the step (episode) of the checkpoint a resumed run starts from: what an interrupted
+    process logged after it is dropped, so that no step is read twice. TensorBoard gets a writer with
+    ``purge_step=resume_step + 1`` (readers then hide every earlier event at or after that step); the CSV
+    files lose their rows after ``resume_step``.
+
+    Examples:
+        >>> import tempfile
+        >>> with tempfile.TemporaryDirectory() as d:
+        ...     run = RunLogger("csv", d)
+        ...     run.log_scalars({"train/x": 1.0}, step=20)
+        ...     run.log_scalars({"train/x": 2.0}, step=40)
+        ...     run.close()
+        ...     RunLogger("csv", d, resume_step=20).close()
+        ...     (Path(d) / "csv" / "scalars" / "train" / "x.csv").read_text()
+        '20,1.0\\n'
     """
 
-    def __init__(self, backend: str, run_dir: str | Path) -> None:
+    def __init__(self, backend: str, run_dir: str | Path, resume_step: int | None = None) -> None:
         self.backend = backend
         self.run_dir = Path(run_dir)
         self.figure_dir = self.run_dir / "figures"
         self.figure_dir.mkdir(parents=True, exist_ok=True)
         self._logger: Any = None
+        purge_step = None if resume_step is None else resume_step + 1
+        if purge_step is not None:
+            self._drop_logged_after(purge_step, backend)
         if backend == "tensorboard":
-            from torchrl.record.loggers import TensorboardLogger
-
-            self._logger = TensorboardLogger(exp_name="tensorboard", log_dir=str(self.run_dir))
+            self._logger = PurgingTensorboardLogger(exp_name="tensorboard", log_dir=str(self.run_dir),
+                                                     purge_step=purge_step)
         elif backend == "csv":
-            from torchrl.record.loggers import CSVLogger
-
             self._logger = CSVLogger(exp_name="csv", log_dir=str(self.run_dir))
         elif backend != "none":
             raise ValueError(f"logger backend {backend!r} is not one of ['tensorboard', 'csv', 'none']")
+
+    def _drop_logged_after(self, purge_step: int, backend: str) -> None:
+        """Drops the CSV rows at ``purge_step`` or later; marks TensorBoard's for purging when the run switched
+        away from it (a writer of this backend marks them itself)."""
+        if (self.run_dir / "csv" / "scalars").is_dir():
+            drop_csv_rows_from(self.run_dir / "csv" / "scalars", purge_step)
+        if backend != "tensorboard" and (self.run_dir / "tensorboard").is_dir():
+            PurgingTensorboardLogger(exp_name="tensorboard", log_dir=str(self.run_dir), purge_step=purge_step).close()
 
     def log_scalars(self, scalars: Mapping[str, float], step: int) -> None:
         if self._logger is None:
@@ -60,12 +86,53 @@ class RunLogger:
         return path
 
     def flush(self) -> None:
-        if self.backend == "tensorboard":
-            self._logger.experiment.flush()
+        """Puts everything logged so far on disk (called before each checkpoint)."""
+        if self._logger is not None:
+            self._logger.flush()
 
     def close(self) -> None:
-        if self.backend == "tensorboard":
-            self._logger.experiment.close()
+        if self._logger is not None:
+            self._logger.close()
+
+
+class PurgingTensorboardLogger(TensorboardLogger):
+    """TorchRL's TensorBoard logger, its ``SummaryWriter`` opened with ``purge_step`` (``None``: purge nothing)."""
+
+    def __init__(self, exp_name: str, log_dir: str, purge_step: int | None = None) -> None:
+        self._purge_step = purge_step  # read by _create_experiment, which the parent's __init__ calls
+        super().__init__(exp_name=exp_name, log_dir=log_dir)
+
+    def _create_experiment(self) -> Any:
+        from torch.utils.tensorboard import SummaryWriter
+
+        return SummaryWriter(log_dir=str(Path(self.log_dir) / self.exp_name), purge_step=self._purge_step)
+
+
+def drop_csv_rows_from(directory: Path, step: int) -> None:
+    """Removes the rows at ``step`` or later from every TorchRL CSV scalar file (``step,value``) under ``directory``.
+
+    Examples:
+        >>> import tempfile
+        >>> with tempfile.TemporaryDirectory() as d:
+        ...     _ = (Path(d) / "a.csv").write_text("20,1.0\\n40,2.0\\n")
+        ...     drop_csv_rows_from(Path(d), 21)
+        ...     (Path(d) / "a.csv").read_text()
+        '20,1.0\\n'
+    """
+    for path in sorted(directory.rglob("*.csv")):
+        lines = path.read_text().splitlines(keepends=True)
+        kept = [line for line in lines if line.strip() and _csv_step(line) < step and line.endswith("\n")]
+        if len(kept) != len(lines):
+            tmp = path.with_name(f".{path.name}.tmp")
+            tmp.write_text("".join(kept))
+            os.replace(tmp, path)
+
+
+def _csv_step(line: str) -> float:
+    try:
+        return float(line.split(",", 1)[0])
+    except ValueError:  # a row cut short by a kill mid-write
+        return float("inf")
 
 
 def _flatten(tree: Any, prefix: str = "") -> dict[str, Any]:

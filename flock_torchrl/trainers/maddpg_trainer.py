@@ -34,7 +34,15 @@ from flock_torchrl.trainers.builders import (
     seed_everything,
     set_threads,
 )
-from flock_torchrl.trainers.checkpoint import load_replay_state, replay_state, save_checkpoint
+from flock_torchrl.trainers.checkpoint import (
+    env_state,
+    load_env_state,
+    load_replay_state,
+    replay_state,
+    save_checkpoint,
+    tensordict_from_state,
+    tensordict_state,
+)
 from flock_torchrl.trainers.logging import RunLogger
 from flock_torchrl.trainers.timing import PhaseTimer
 
@@ -57,9 +65,26 @@ class Counters:
 
 
 class MADDPGTrainer:
-    """Builds every component from ``cfg`` and runs (or resumes) training in ``run_dir``."""
+    """Builds every component from ``cfg`` and runs (or resumes) training in ``run_dir``.
 
-    def __init__(self, cfg: DictConfig, run_dir: str | Path) -> None:
+    ``resume`` is a checkpoint payload of ``run_dir`` (``checkpoints/last.pt``): the trainer then continues that
+    run exactly where the checkpoint left it. A run killed at any moment (SIGKILL included) and resumed ends
+    bit-identical to the uninterrupted run of the same seed: weights, optimizer states, counters, replay data,
+    sampler state and every logged scalar except the ``perf/*`` ones (``perf/transitions_per_s`` and
+    ``perf/share_*`` measure wall-clock time). For that a checkpoint holds, besides the learned state, the
+    training env's full state and generator, the observation the loop acts on next, the torch RNG, the
+    per-episode running sums, the update-round statistics not yet logged, the last evaluation and the
+    controller reference of the quality bar; scalars and CSV rows that the interrupted process logged after
+    the checkpoint's episode are dropped (:class:`RunLogger`'s ``resume_step``). Resuming with more
+    ``train.episodes`` re-targets the schedules (exploration noise, learning rates, ``beta``) to the new total
+    from the checkpoint on, since each is a function of progress over the total.
+
+    Examples:
+        >>> from flock_torchrl.trainers.checkpoint import load_checkpoint
+        >>> # trainer = MADDPGTrainer(cfg, run_dir, resume=load_checkpoint(run_dir / "checkpoints" / "last.pt"))
+    """
+
+    def __init__(self, cfg: DictConfig, run_dir: str | Path, resume: dict[str, Any] | None = None) -> None:
         self.cfg = cfg
         self.run_dir = Path(run_dir)
         set_threads(cfg.num_threads)
@@ -73,9 +98,10 @@ class MADDPGTrainer:
         self.policy = TensorDictSequential(self.loss.actor_network, self.noise)
         self.buffer = make_replay(cfg, cfg.device)
         self.beta_scheduler = make_beta_scheduler(cfg, self.buffer)
-        self.logger = RunLogger(cfg.logger.backend, self.run_dir)
+        resume_step = None if resume is None else int(resume["counters"]["episodes"])
+        self.logger = RunLogger(cfg.logger.backend, self.run_dir, resume_step=resume_step)
         self.counters = Counters(updates_due_at=cfg.algorithm.learning_starts)
-        self._td = self.env.reset()
+        self._td = self.env.reset() if resume is None else None
         self._episode_sums = self._zero_episode_sums()
         self._round_stats: list[torch.Tensor] = []
         self._last_eval: dict[str, float] = {}
@@ -83,6 +109,8 @@ class MADDPGTrainer:
         self._transitions_per_s = 0.0
         self._clock = (time.perf_counter(), 0)
         self.timer = PhaseTimer()
+        if resume is not None:
+            self.load_state(resume)
 
     # ------------------------------------------------------------------ collection
     def collect_step(self) -> int:
@@ -230,6 +258,10 @@ class MADDPGTrainer:
 
     # ------------------------------------------------------------------ checkpoints
     def state(self, with_buffer: bool) -> dict[str, Any]:
+        """Everything the loop reads next, as a ``torch.load(weights_only=True)``-safe payload."""
+        rng = {"torch": torch.get_rng_state(), "env": self.env.rng.get_state()}
+        if torch.device(self.cfg.device).type == "cuda":
+            rng["cuda"] = torch.cuda.get_rng_state_all()
         return {
             "config": OmegaConf.to_container(self.cfg, resolve=True),
             "counters": asdict(self.counters),
@@ -237,26 +269,50 @@ class MADDPGTrainer:
             "optimizers": self.optimizers.state_dict(),
             "noise": self.noise.state_dict(),
             "beta": float(self.buffer.sampler.beta) if self.cfg.replay.prioritized else None,
-            "rng": {"torch": torch.get_rng_state(), "env": self.env.rng.get_state()},
+            "rng": rng,
             "replay": replay_state(self.buffer) if with_buffer else None,
+            "loop": {
+                "env": env_state(self.env),
+                "observation": tensordict_state(self._td),
+                "episode_sums": dict(self._episode_sums),
+                "round_stats": list(self._round_stats),
+                "last_eval": dict(self._last_eval),
+                "reference": self._reference,
+            },
         }
 
     def load_state(self, payload: dict[str, Any]) -> None:
+        """Restores :meth:`state` (with the replay buffer) into this freshly built trainer; never resets the env."""
         self.counters = Counters(**payload["counters"])
         self.counters.best_eval_score = tuple(self.counters.best_eval_score)
         self.loss.load_state_dict(payload["loss"])
         self.optimizers.load_state_dict(payload["optimizers"])
         self.noise.load_state_dict(payload["noise"])
-        torch.set_rng_state(payload["rng"]["torch"])
-        self.env.rng.set_state(payload["rng"]["env"])
+        torch.set_rng_state(payload["rng"]["torch"].cpu())
+        if "cuda" in payload["rng"] and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all([state.cpu() for state in payload["rng"]["cuda"]])
         if payload["replay"] is not None:
             load_replay_state(self.buffer, payload["replay"])
         if payload["beta"] is not None:
             self.buffer.sampler.beta = payload["beta"]
             if self.beta_scheduler is not None:
                 self.beta_scheduler._step_cnt = self.counters.update_rounds
-        self._td = self.env.reset()
-        self._episode_sums = self._zero_episode_sums()
+        self._load_loop_state(payload)
+
+    def _load_loop_state(self, payload: dict[str, Any]) -> None:
+        loop = payload.get("loop")
+        if loop is None:  # a checkpoint written before the loop state was saved: the episodes in flight restart
+            logger.warning("checkpoint holds no env state; the episodes in flight are redrawn (inexact resume)")
+            self.env.rng.set_state(payload["rng"]["env"].cpu())
+            self._td = self.env.reset()
+            self._episode_sums = self._zero_episode_sums()
+            return
+        load_env_state(self.env, loop["env"])
+        self._td = tensordict_from_state(loop["observation"], device=self.env.device)
+        self._episode_sums = {key: value.to(self.env.device) for key, value in loop["episode_sums"].items()}
+        self._round_stats = [stats.to(self.env.device) for stats in loop["round_stats"]]
+        self._last_eval = dict(loop["last_eval"])
+        self._reference = None if loop["reference"] is None else dict(loop["reference"])
 
     def save(self) -> Path:
         """``checkpoints/last.pt`` (with the buffer unless ``train.save_buffer=false``) and a periodic copy."""
@@ -264,9 +320,12 @@ class MADDPGTrainer:
             return self._save()
 
     def _save(self) -> Path:
+        # The scalars of this episode reach the disk before the checkpoint that includes them; the periodic copy
+        # is written before last.pt, so a kill between the two leaves nothing that a resume does not rewrite.
+        self.logger.flush()
         directory = self.run_dir / "checkpoints"
-        path = save_checkpoint(self.state(with_buffer=self.cfg.train.save_buffer), directory / "last.pt")
         save_checkpoint(self.state(with_buffer=False), directory / f"episode_{self.counters.episodes:07d}.pt")
+        path = save_checkpoint(self.state(with_buffer=self.cfg.train.save_buffer), directory / "last.pt")
         periodic = sorted(directory.glob("episode_*.pt"))
         for old in periodic[: max(0, len(periodic) - self.cfg.train.keep_checkpoints)]:
             old.unlink()
