@@ -94,7 +94,8 @@ def release_run_dir(run_dir: str | Path) -> None:
 
 
 def _fail(message: str) -> NoReturn:
-    logger.error("%s", message)
+    if logging.getLogger().handlers:  # Hydra's job logging (train.log); before it is set up, stderr only
+        logger.error("%s", message)
     print(f"error: {message}", file=sys.stderr)
     raise SystemExit(2)
 
@@ -152,8 +153,9 @@ def resumed_config(cfg: DictConfig, overrides: Sequence[str], groups: Collection
     run_dir = Path(cfg.resume)
     payload = load_checkpoint(run_dir / "checkpoints" / "last.pt", map_location="cpu")
     saved_values = OmegaConf.create(payload["config"])
+    parsed = _parse(overrides)
     refused = [reason for reason in (_refusal(o, cfg, saved_values, groups, _saved_choices(run_dir))
-                                     for o in _parse(overrides)) if reason]
+                                     for o in parsed) if reason]
     if refused:
         fixed = "it is" if len(refused) == 1 else "they are"
         raise ValueError(f"resume cannot change {', '.join(refused)}: {fixed} fixed by the run's checkpoint; "
@@ -162,10 +164,8 @@ def resumed_config(cfg: DictConfig, overrides: Sequence[str], groups: Collection
     resumed = cfg.copy()
     resumed.merge_with(saved_values)
     resumed.replay.sampler = saved_values.replay.sampler  # a different sampler's arguments must not mix in
-    for group in RESUMABLE_GROUPS:
-        resumed[group] = cfg[group]
-    for key in RESUMABLE_KEYS:
-        OmegaConf.update(resumed, key, OmegaConf.select(cfg, key), merge=False)
+    for key in [o.key_or_group for o in parsed if _resumable(o.key_or_group)]:  # the rest are no-ops
+        OmegaConf.update(resumed, key.replace("/", "."), OmegaConf.select(cfg, key.replace("/", ".")), merge=False)
     resumed.resume = str(cfg.resume)
     done = int(payload["counters"]["episodes"])
     if resumed.train.episodes < done:
@@ -183,7 +183,7 @@ def _refusal(override: Override, cfg: DictConfig, saved: DictConfig, groups: Col
              saved_choices: dict[str, str]) -> str | None:
     """Why resume cannot honour ``override`` (``'name (old -> new)'``), or ``None`` when it can."""
     key = override.key_or_group
-    if key.split(".")[0] in RESUMABLE_GROUPS or key in RESUMABLE_KEYS:
+    if _resumable(key):
         return None
     if override.type == OverrideType.DEL:
         return f"{key} (deleting it)"
@@ -192,6 +192,10 @@ def _refusal(override: Override, cfg: DictConfig, saved: DictConfig, groups: Col
         return None if new == old else f"{key} ({old or 'unknown'} -> {new})"
     new, old = _plain(OmegaConf.select(cfg, key)), _plain(OmegaConf.select(saved, key))
     return None if new == old else f"{key} ({old} -> {new})"
+
+
+def _resumable(key: str) -> bool:
+    return key in RESUMABLE_KEYS or key.replace("/", ".").split(".")[0] in RESUMABLE_GROUPS
 
 
 def _plain(value: Any) -> Any:
