@@ -1,7 +1,6 @@
 """Hydra plumbing shared by the entry points: the schema, the resolvers, the config path."""
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 from omegaconf import OmegaConf
@@ -18,6 +17,8 @@ def _run_dir(resume: str | None, default: str) -> str:
     Hydra creates the run directory before the job starts, so a missing ``resume`` directory is refused here,
     in one line and with exit status 2, before anything is created.
     """
+    import sys
+
     if not resume:
         return default
     if not Path(str(resume)).is_dir():

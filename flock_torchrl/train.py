@@ -30,6 +30,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import Override, OverrideType
 from omegaconf import DictConfig, OmegaConf
+from tqdm.auto import tqdm
 
 from flock_torchrl.config import validate_config
 from flock_torchrl.hydra_app import CONFIG_PATH, _run_dir, setup
@@ -213,8 +214,6 @@ def _saved_choices(run_dir: Path) -> dict[str, str]:
 
 # --------------------------------------------------------------------------- the job
 def run(cfg: DictConfig) -> dict[str, float]:
-    from tqdm.auto import tqdm
-
     from flock_torchrl.trainers.maddpg_trainer import MADDPGTrainer
 
     payload = None

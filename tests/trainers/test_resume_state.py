@@ -66,6 +66,7 @@ def _train(cfg, run_dir: Path, kill_after_saves: int | None = None, resume: dict
     trainer.logger.close()
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("kill_after_saves", [2, 3])
 def test_resumed_trainer_ends_bit_identical_to_the_uninterrupted_run(compose_config, tmp_path, kill_after_saves):
     torch.set_num_threads(1)

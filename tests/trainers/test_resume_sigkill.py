@@ -1,0 +1,61 @@
+"""A real run killed with SIGKILL at a seeded moment and resumed ends bit-identical to the uninterrupted run."""
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from flock_torchrl.trainers.checkpoint import load_checkpoint
+from tests.trainers.conftest import REPO, run_cli
+from tests.trainers.test_resume_state import assert_identical, without_config
+
+pytestmark = pytest.mark.integration
+
+# Checkpoints every 20-episode batch, so that the kill falls between, or during, checkpoints.
+RUN = ["experiment=smoke", "env=free", "train.episodes=160", "train.checkpoint_every=20", "train.eval_every=40",
+       "train.figure_every=1000", "train.progress=false", "logger=tensorboard"]
+
+
+def tensorboard_scalars(run_dir):
+    """Every scalar series as TensorBoard (and flock-report) reads it, perf/* (wall-clock timings) left out."""
+    events = EventAccumulator(str(run_dir / "tensorboard"), size_guidance={"scalars": 0})
+    events.Reload()
+    return {tag: [(e.step, e.value) for e in events.Scalars(tag)]
+            for tag in events.Tags()["scalars"] if not tag.startswith("perf/")}
+
+
+def _killed_run(run_dir, seed):
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+    proc = subprocess.Popen([sys.executable, "-m", "flock_torchrl.train", *RUN, f"hydra.run.dir={run_dir}"],
+                            cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    last = run_dir / "checkpoints" / "last.pt"
+    try:
+        start = time.time()
+        while not last.exists() and proc.poll() is None and time.time() - start < 300:
+            time.sleep(0.05)
+        time.sleep(random.Random(seed).uniform(0.0, 2.0))
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    return load_checkpoint(last)["counters"]["episodes"]
+
+
+@pytest.mark.parametrize("seed", [0])
+def test_sigkill_then_resume_is_bit_identical_to_the_uninterrupted_run(tmp_path, seed):
+    ref, cut = tmp_path / "ref", tmp_path / "cut"
+    run_cli("flock_torchrl.train", *RUN, f"hydra.run.dir={ref}")
+    killed_at = _killed_run(cut, seed)
+    assert 0 < killed_at < 160, killed_at
+    run_cli("flock_torchrl.train", f"resume={cut}", "train.progress=false")
+
+    expected, actual = load_checkpoint(ref / "checkpoints" / "last.pt"), load_checkpoint(cut / "checkpoints" / "last.pt")
+    assert expected["counters"]["episodes"] == 160 and expected["replay"]["size"] > 0
+    assert_identical(without_config(expected), without_config(actual))
+    scalars = tensorboard_scalars(ref)
+    assert "train/episode_return" in scalars and "eval/episode_return" in scalars
+    assert [step for step, _ in scalars["train/episode_return"]] == list(range(20, 161, 20))
+    assert tensorboard_scalars(cut) == scalars
