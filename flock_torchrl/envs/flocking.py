@@ -22,6 +22,7 @@ logger = logging.getLogger(__name__)
 STATE_KEYS = ("robot_pos", "robot_vel", "obstacle_pos", "obstacle_vel", "target_pos")
 GROUP = "agents"
 RENDER_MODES = ("rgb_array",)
+_SAVED_TENSORS = ("_pos", "_vel", "_obstacle_pos", "_obstacle_vel", "_target", "_steps")  # what state_dict holds
 _STATE_LAYOUT = {"robot_pos": "_pos", "robot_vel": "_vel", "obstacle_pos": "_obstacle_pos",
                  "obstacle_vel": "_obstacle_vel", "target_pos": "_target"}  # state key -> env-last attribute
 
@@ -348,6 +349,40 @@ class FlockingEnv(EnvBase):
         return draw_frame(robots, obstacles, target[0], self.config, width, height, agent_index_focus)
 
     # ------------------------------------------------------------------ public state access
+    def state_dict(self) -> dict[str, Any]:
+        """Everything the next ``step`` reads: robots, obstacles, targets, step counts, the last reward terms and
+        the generator, so that a checkpointed env continues exactly where it stopped (no reset).
+
+        Examples:
+            >>> env, twin = FlockingEnv(num_envs=2, seed=0), FlockingEnv(num_envs=2, seed=1)
+            >>> td = env.reset()
+            >>> twin.load_state_dict(env.state_dict())
+            >>> action = env.full_action_spec.zero()
+            >>> a, b = env.step(td.update(action)), twin.step(td.clone().update(action))
+            >>> bool((a["next", "state", "robot_pos"] == b["next", "state", "robot_pos"]).all())
+            True
+        """
+        return {
+            **{name: getattr(self, name).clone() for name in _SAVED_TENSORS},
+            "info": {key: value.clone() for key, value in self._info.items()},
+            "rng": self.rng.get_state(),
+            "started": self._started,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restores :meth:`state_dict` into an env of the same batch size and config (raises ``ValueError`` on a
+        shape mismatch, naming the tensor)."""
+        for name in _SAVED_TENSORS:
+            current, saved = getattr(self, name), state[name]
+            if saved.shape != current.shape:
+                raise ValueError(f"saved env state {name} has shape {list(saved.shape)}; "
+                                 f"this env has {list(current.shape)}")
+            setattr(self, name, saved.to(device=current.device, dtype=current.dtype))
+        self._info = {key: value.to(self.device) for key, value in state["info"].items()}
+        self._started = bool(state.get("started", True))  # a state saved mid-run comes from a reset env
+        self._refresh_public_world()
+        self.rng.set_state(state["rng"].cpu())
+
     def set_state(self, **state: torch.Tensor) -> TensorDictBase:
         """Overwrites parts of the true state and returns the resulting observation tensordict.
 

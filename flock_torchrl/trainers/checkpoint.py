@@ -122,30 +122,17 @@ def load_sampler_state(sampler: Any, state: dict[str, Any]) -> None:
 
 # --------------------------------------------------------------------------- env and tensordicts
 # FlockingEnv's true state in its own (env-last) layout, restored as saved so that the next step is bit-identical.
-_ENV_TENSORS = ("_pos", "_vel", "_obstacle_pos", "_obstacle_vel", "_target", "_steps")
-
-
 def env_state(env: Any) -> dict[str, Any]:
-    """A :class:`~flock_torchrl.envs.FlockingEnv`'s full state: robots, obstacles, targets, step counts, the
-    last reward terms and its generator (what ``step`` reads next), without resetting anything."""
-    return {
-        **{name: getattr(env, name) for name in _ENV_TENSORS},
-        "info": dict(env._info),
-        "rng": env.rng.get_state(),
-    }
+    """The env's :meth:`~flock_torchrl.envs.FlockingEnv.state_dict` (its full state, without resetting)."""
+    return env.state_dict()
 
 
 def load_env_state(env: Any, state: dict[str, Any]) -> None:
     """Puts :func:`env_state` back into ``env`` (same batch size and config), without calling ``reset``."""
-    for name in _ENV_TENSORS:
-        current, saved = getattr(env, name), state[name]
-        if saved.shape != current.shape:
-            raise CheckpointError(f"checkpoint env state {name} has shape {list(saved.shape)}; "
-                                  f"this env has {list(current.shape)}")
-        setattr(env, name, saved.to(device=current.device, dtype=current.dtype))
-    env._info = {key: value.to(env.device) for key, value in state["info"].items()}
-    env._refresh_public_world()
-    env.rng.set_state(state["rng"].cpu())
+    try:
+        env.load_state_dict(state)
+    except ValueError as error:
+        raise CheckpointError(f"checkpoint does not fit this env: {error}") from None
 
 
 def tensordict_state(td: TensorDictBase) -> dict[str, Any]:
