@@ -1,9 +1,16 @@
 """``flock-eval``: evaluate a trained policy or a baseline on fresh episodes; JSON metrics on the last line.
 
+A checkpoint is evaluated in the env it was trained in (its saved ``env`` config). The command line's env
+overrides apply on top of that: ``env=<scenario>`` sets what the scenario's file sets (its ``scenario``) and keeps
+the checkpoint's reward unless ``env/reward=<preset>`` is given; ``env/reward=<preset>`` sets that preset;
+``env.key=value`` sets that key. An env whose observations the policy cannot read (other numbers of robots or
+obstacles, another obstacle order) is refused, naming the difference and the override that fixes it.
+
 Examples::
 
-    flock-eval checkpoint=RUN/checkpoints/last.pt env=static eval.episodes=200 eval.seed=123
+    flock-eval checkpoint=RUN/checkpoints/last.pt eval.episodes=200 eval.seed=123
     flock-eval checkpoint=pretrained:static_per_maddpg
+    flock-eval checkpoint=pretrained:free_per_maddpg env=static env.n_obstacles=0
     flock-eval policy=olfati_saber env=dynamic
 """
 from __future__ import annotations
@@ -11,6 +18,8 @@ from __future__ import annotations
 import json
 import logging
 import sys
+import tempfile
+from collections.abc import Mapping, Sequence
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -23,11 +32,12 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from flock_torchrl.config import validate_config
-from flock_torchrl.envs import FlockingEnv
+from flock_torchrl.config.schema import EnvSchema
+from flock_torchrl.envs import FlockingConfig, FlockingEnv
 from flock_torchrl.hydra_app import CONFIG_PATH, setup
 from flock_torchrl.metrics import episode_metrics
 from flock_torchrl.trainers.builders import flocking_config, make_env, make_loss, set_threads
-from flock_torchrl.trainers.checkpoint import CheckpointError, load_checkpoint
+from flock_torchrl.trainers.checkpoint import CheckpointError, load_checkpoint, migrate
 
 logger = logging.getLogger("flock_torchrl.evaluate")
 PRETRAINED_PREFIX = "pretrained:"
@@ -45,26 +55,50 @@ def resolve_checkpoint(name: str) -> Path:
     return path
 
 
-def load_policy(payload: dict[str, Any], env: FlockingEnv) -> TensorDictModuleBase:
-    """The deterministic actor of a training checkpoint, checked against ``env``'s observation size."""
+def layout_difference(trained: FlockingConfig, actual: FlockingConfig, where: str = "this env") -> str | None:
+    """Why a policy trained in ``trained`` cannot read ``actual``'s observations, or ``None`` when it can.
+
+    The observation holds a block per other robot and per obstacle, in ``obstacle_order``: the numbers of robots
+    and of obstacles (``n_obstacles`` or the scenario's default) fix its size, and the order its layout (one
+    obstacle or none: the same layout either way). ``where`` names ``actual`` in the message.
+
+    Examples:
+        >>> layout_difference(FlockingConfig(scenario="free"), FlockingConfig(scenario="static"), "env=static")
+        'was trained with 0 obstacles; env=static has 5: the observation sizes differ (override env.n_obstacles=0 to fly it in the static scenario without obstacles)'
+    """
+    if trained.n_robots != actual.n_robots:
+        return (f"was trained with {trained.n_robots} robots; {where} has {actual.n_robots}: the observation sizes "
+                f"differ (override env.n_robots={trained.n_robots})")
+    count = trained.num_obstacles
+    if count != actual.num_obstacles:
+        with_them = f"with {count} obstacles" if count else "without obstacles"
+        return (f"was trained with {count} obstacles; {where} has {actual.num_obstacles}: the observation sizes "
+                f"differ (override env.n_obstacles={count} to fly it in the {actual.scenario} scenario {with_them})")
+    if trained.obstacle_order != actual.obstacle_order and count > 1:
+        return (f"was trained with obstacle_order={trained.obstacle_order!r}; {where} has obstacle_order="
+                f"{actual.obstacle_order!r}: the observation layouts differ (override "
+                f"env.obstacle_order={trained.obstacle_order})")
+    return None
+
+
+def load_policy(
+    payload: dict[str, Any], env: FlockingEnv, *, name: str = "checkpoint", where: str = "this env"
+) -> TensorDictModuleBase:
+    """The deterministic actor of a training checkpoint, checked against ``env``'s observation layout.
+
+    Raises :class:`CheckpointError` naming the difference (see :func:`layout_difference`); ``name`` and ``where``
+    name the checkpoint and the env in that message.
+    """
+    payload = migrate(payload)  # a payload read without load_checkpoint may still be of format version 1
     train_cfg = OmegaConf.create(payload["config"])
-    # flocking_config fills keys that older checkpoints lack with FlockingConfig's defaults (index layout)
-    trained_order = flocking_config(train_cfg.env).obstacle_order
-    if trained_order != env.config.obstacle_order and env.n_obstacles > 1:  # one obstacle or none: same layout
-        raise CheckpointError(
-            f"checkpoint was trained with obstacle_order={trained_order!r}, but this env has "
-            f"obstacle_order={env.config.obstacle_order!r}: the observation layouts differ "
-            f"(override env.obstacle_order={trained_order})"
-        )
+    difference = layout_difference(flocking_config(train_cfg.env), env.config, where)
+    if difference is not None:
+        raise CheckpointError(f"{name} {difference}")
     try:
         loss = make_loss(train_cfg, env)
         loss.load_state_dict(payload["loss"])
     except (RuntimeError, KeyError) as error:
-        raise CheckpointError(
-            f"checkpoint does not fit this env (n_robots={env.n_robots}, n_obstacles={env.n_obstacles}, "
-            f"scenario={env.config.scenario!r}); it was trained with n_robots={train_cfg.env.n_robots}, "
-            f"n_obstacles={train_cfg.env.n_obstacles}, scenario={train_cfg.env.scenario!r}: {error}"
-        ) from None
+        raise CheckpointError(f"{name} does not fit {where} ({env.config.scenario!r}): {error}") from None
     return loss.actor_network
 
 
@@ -121,13 +155,73 @@ def evaluate_baseline_for(path: str | Path, name: str, episodes: int, seed: int,
     return evaluate(baseline_policy(name, probe, seed), env_cfg, eval_cfg, device)[0]
 
 
-def _env_overridden() -> bool:
-    return any(o.split("=")[0].lstrip("+~").startswith("env") for o in HydraConfig.get().overrides.task)
+def _override_key(override: str) -> str:
+    return override.split("=", 1)[0].lstrip("+~")
 
 
-def run(cfg: DictConfig) -> dict[str, Any]:
+def env_overrides(overrides: Sequence[str]) -> list[str]:
+    """The command-line overrides that concern the env: ``env=...``, ``env/reward=...``, ``env.key=...``."""
+    return [o for o in overrides if _override_key(o) in ("env", "env/reward") or _override_key(o).startswith("env.")]
+
+
+def _scenario_file_keys(option: str) -> list[str]:
+    """The keys that ``conf/env/<option>.yaml`` sets itself (not its defaults list, not the reward preset)."""
+    values = OmegaConf.load(Path(CONFIG_PATH) / "env" / f"{option}.yaml")
+    return [key for key in values if key not in ("defaults", "reward")]
+
+
+def eval_env_config(trained_env: Mapping[str, Any], cfg: DictConfig, overrides: Sequence[str]) -> DictConfig:
+    """The env a checkpoint is evaluated in: its training env, with the command line's env overrides on top.
+
+    ``cfg`` is the composed config, where each override has its parsed value; ``overrides`` are the command
+    line's overrides (Hydra's ``overrides.task``). ``env=<option>`` sets the keys that the option's file sets
+    (its scenario) and keeps ``trained_env``'s reward; ``env/reward=<preset>`` sets the composed reward;
+    ``env.key=value`` sets that key, after the groups. Keys ``trained_env`` lacks take the schema's defaults.
+
+    Examples:
+        >>> eval_env_config(payload["config"]["env"], cfg, ["env=static", "env.n_obstacles=0"])  # doctest: +SKIP
+    """
+    env = OmegaConf.merge(OmegaConf.structured(EnvSchema), OmegaConf.create(dict(trained_env)))
+    dotted = []
+    for override in overrides:
+        key = _override_key(override)
+        if key == "env":
+            for name in _scenario_file_keys(override.split("=", 1)[1]):
+                env[name] = cfg.env[name]
+        elif key == "env/reward":
+            env.reward = cfg.env.reward
+        elif key.startswith("env."):
+            dotted.append(key)
+    for key in dotted:
+        OmegaConf.update(env, key[len("env."):], OmegaConf.select(cfg, key), merge=False)
+    return env
+
+
+def writable_output_dir(cfg: DictConfig) -> Path:
+    """``eval.output_dir`` (or the Hydra run dir), created and checked writable before anything is evaluated."""
+    out_dir = Path(cfg.eval.output_dir) if cfg.eval.output_dir else Path(HydraConfig.get().runtime.output_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out_dir):
+            pass
+    except OSError as error:
+        raise ValueError(
+            f"config key eval.output_dir={str(out_dir)!r} is not a writable directory ({error.strerror}): "
+            "pick another eval.output_dir"
+        ) from None
+    return out_dir
+
+
+def run(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dict[str, Any]:
+    """Evaluates ``cfg.checkpoint`` (or the baseline ``cfg.policy``), writes ``metrics.json`` and figures.
+
+    ``overrides`` are the command line's overrides (default: Hydra's ``overrides.task``); see
+    :func:`eval_env_config` for how they change a checkpoint's env.
+    """
     validate_config(cfg)
     set_threads(cfg.num_threads)
+    overrides = list(HydraConfig.get().overrides.task if overrides is None else overrides)
+    out_dir = writable_output_dir(cfg)
     env_cfg = cfg.env
     policy_name = cfg.policy
     payload = None
@@ -135,16 +229,17 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         if not cfg.checkpoint:
             raise ValueError("policy=maddpg needs checkpoint=PATH or checkpoint=pretrained:<name>")
         payload = load_checkpoint(resolve_checkpoint(cfg.checkpoint), map_location=cfg.device)
-        if not _env_overridden():
-            env_cfg = OmegaConf.create(payload["config"]["env"])
+        env_cfg = eval_env_config(payload["config"]["env"], cfg, overrides)
     probe = make_env(env_cfg, num_envs=1, seed=cfg.eval.seed, device=cfg.device)
-    policy = load_policy(payload, probe) if payload is not None else baseline_policy(policy_name, probe, cfg.eval.seed)
+    if payload is not None:
+        policy = load_policy(payload, probe, name=cfg.checkpoint, where=" ".join(env_overrides(overrides)) or "this env")
+    else:
+        policy = baseline_policy(policy_name, probe, cfg.eval.seed)
     metrics, rollout, env = evaluate(policy, env_cfg, cfg.eval, cfg.device)
     # "policy" is the actor type; a checkpoint's algorithm (maddpg or per_maddpg) is what trained it
     algorithm = payload["config"]["algorithm"]["name"] if payload is not None else None
     metrics.update(policy=policy_name, algorithm=algorithm, scenario=env.config.scenario, checkpoint=cfg.checkpoint,
                    seed=cfg.eval.seed)
-    out_dir = Path(cfg.eval.output_dir) if cfg.eval.output_dir else Path(HydraConfig.get().runtime.output_dir)
     _write_figures(rollout, env, out_dir, cfg.eval.gif)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
     return metrics

@@ -1,6 +1,7 @@
-# Scenario 'dynamic' (paper §V.B.3). Its reward is the recipe of the shipped dynamic PER-MADDPG policy.
+# Scenario 'dynamic' (paper §V.B.3): five moving obstacles. Every simulator default (and the reason for it) is in
+# flock_torchrl/envs/config.py (FlockingConfig); this file chooses the scenario and its reward preset, the recipe of
+# the shipped dynamic PER-MADDPG policy.
 defaults:
-  - _base
-  - override reward: contact_dynamic
+  - reward: contact_dynamic  # env/reward=paper | tuned | contact | contact_dynamic
   - _self_
 scenario: dynamic

@@ -1,6 +1,7 @@
-# Scenario 'static' (paper §V.B.2). Its reward is the recipe of the shipped static PER-MADDPG policy.
+# Scenario 'static' (paper §V.B.2): five fixed obstacles. Every simulator default (and the reason for it) is in
+# flock_torchrl/envs/config.py (FlockingConfig); this file chooses the scenario and its reward preset, the recipe of
+# the shipped static PER-MADDPG policy.
 defaults:
-  - _base
-  - override reward: contact
+  - reward: contact        # env/reward=paper | tuned | contact | contact_dynamic
   - _self_
 scenario: static

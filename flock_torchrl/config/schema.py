@@ -1,98 +1,69 @@
-"""Structured-config schemas: every key Hydra may compose, with its type.
+"""Structured-config schema: every key Hydra may compose, with its type and, where it has one, its default.
 
-Registered in Hydra's ConfigStore as ``base_config`` and listed first in ``conf/config.yaml``'s defaults,
-so a misspelled key or a value of the wrong type fails at compose time, naming the key. The values live
-in ``conf/``; here every field is ``MISSING`` or ``None`` so there is one place for each default.
+Registered in Hydra's ConfigStore as ``base_config`` and listed first in ``conf/config.yaml``'s defaults, so a
+misspelled key or a value of the wrong type fails at compose time, naming the key.
+
+The ``env`` and ``algorithm`` nodes are derived from :class:`~flock_torchrl.envs.config.FlockingConfig` and
+:class:`~flock_torchrl.config.maddpg.MADDPGConfig` (their fields, types and defaults; non-frozen copies), which
+are the one source of those defaults; ``conf/env`` and ``conf/algorithm`` only hold choices. The other groups'
+values are choices (a replay, a network, an experiment's budget) and live in ``conf/``: their keys here are
+``MISSING``, except the training logistics that every experiment shares.
 """
 from __future__ import annotations
 
+import dataclasses
+import types
+import typing
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any, List, Optional
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
+from flock_torchrl.config.maddpg import MADDPGConfig
+from flock_torchrl.envs.config import FlockingConfig
 
-@dataclass
-class RewardSchema:
-    w_goal: float = MISSING
-    w_separation: float = MISSING
-    w_cohesion: float = MISSING
-    w_obstacle: float = MISSING
-    w_smooth: float = MISSING
-    w_consensus: float = MISSING
-    w_wall: float = MISSING
-    r_goal: float = MISSING
-    r_avoid: float = MISSING
-    r_comm: float = MISSING
-    r_obstacle: float = MISSING
-    separation_margin: float = MISSING
-    cohesion_margin: float = MISSING
-    obstacle_margin: float = MISSING
-    collision_cost: float = MISSING
-    obstacle_collision_cost: float = MISSING
-    cohesion_cap: Optional[float] = None
-    w_speed: float = MISSING
-    speed_limit: float = MISSING
-    obstacle_lookahead: float = MISSING
+NUM_ENVS = 100  # (ours) arenas stepped together: with algorithm.update_every=100, one update round per env step
 
 
-@dataclass
-class EnvSchema:
-    scenario: str = MISSING
-    num_envs: int = MISSING
-    n_robots: int = MISSING
-    n_obstacles: Optional[int] = None
-    dt: float = MISSING
-    max_steps: int = MISSING
-    arena_half_size: float = MISSING
-    robot_radius: float = MISSING
-    robot_mass: float = MISSING
-    max_accel: float = MISSING
-    max_speed: float = MISSING
-    obstacle_radius: float = MISSING
-    obstacle_max_speed: float = MISSING
-    rho_c: float = MISSING
-    rho_n: float = MISSING
-    rho_o: float = MISSING
-    rho_p: float = MISSING
-    rho_g: float = MISSING
-    target_draw_radius: float = MISSING
-    target_low: float = MISSING
-    target_high: float = MISSING
-    start_center: list[float] = MISSING
-    start_spacing: float = MISSING
-    spawn_clearance: float = MISSING
-    wall_zero_velocity: bool = MISSING
-    smooth_min_speed: float = MISSING
-    obstacle_order: str = MISSING
-    reward: RewardSchema = field(default_factory=RewardSchema)
+def _schema_type(hint: Any) -> Any:
+    """The OmegaConf-friendly form of a dataclass field's type: ``X | None`` -> ``Optional[X]``, tuples -> lists."""
+    args = typing.get_args(hint)
+    if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
+        (inner,) = [arg for arg in args if arg is not type(None)]
+        return Optional[_schema_type(inner)]
+    if typing.get_origin(hint) is tuple:
+        return List[args[0]]
+    return hint
 
 
-@dataclass
-class NoiseSchema:
-    sigma_init: float = MISSING
-    sigma_end: float = MISSING
-    anneal_fraction: float = MISSING
+def derive_schema(config_class: type, name: str, extra: tuple = ()) -> type:
+    """A mutable dataclass with ``config_class``'s fields, types and defaults (nested dataclasses derived too),
+    plus ``extra`` fields given as ``(name, type, dataclasses.field(...))``.
+
+    Examples:
+        >>> Env = derive_schema(FlockingConfig, "Env")
+        >>> Env().start_center, Env().reward.w_goal
+        ([-0.8, 0.8], 1.0)
+    """
+    hints = typing.get_type_hints(config_class)
+    specs = []
+    for f in dataclasses.fields(config_class):
+        hint = hints[f.name]
+        if dataclasses.is_dataclass(hint):
+            nested = derive_schema(hint, f"{name}_{f.name}")
+            specs.append((f.name, nested, field(default_factory=nested)))
+            continue
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        if isinstance(default, tuple):
+            specs.append((f.name, _schema_type(hint), field(default_factory=lambda value=default: list(value))))
+        else:
+            specs.append((f.name, _schema_type(hint), field(default=default)))
+    return dataclasses.make_dataclass(name, [*extra, *specs])
 
 
-@dataclass
-class AlgorithmSchema:
-    name: str = MISSING
-    gamma: float = MISSING
-    tau: float = MISSING
-    actor_lr: float = MISSING
-    critic_lr: float = MISSING
-    lr_final_fraction: float = MISSING
-    batch_size: int = MISSING
-    update_every: int = MISSING
-    learning_starts: int = MISSING
-    max_grad_norm: Optional[float] = None
-    fused_adam: bool = MISSING
-    actor_regularization: float = MISSING
-    sample_per_agent: bool = MISSING
-    parameter_sharing: bool = MISSING
-    noise: NoiseSchema = field(default_factory=NoiseSchema)
+EnvSchema = derive_schema(FlockingConfig, "EnvSchema", extra=(("num_envs", int, field(default=NUM_ENVS)),))
+AlgorithmSchema = derive_schema(MADDPGConfig, "AlgorithmSchema", extra=(("name", str, field(default=MISSING)),))
 
 
 @dataclass
@@ -124,17 +95,22 @@ class LoggerSchema:
 
 @dataclass
 class TrainSchema:
+    """An experiment's budget (``conf/experiment/*.yaml``) and the logistics that every experiment shares."""
+
     episodes: int = MISSING
-    eval_every: int = MISSING
-    eval_episodes: int = MISSING
-    eval_seed: int = MISSING
+    eval_every: int = MISSING  # episodes between in-training evaluations
+    eval_episodes: int = MISSING  # validation episodes of every in-training evaluation; best.pt is chosen on them
     checkpoint_every: int = MISSING
-    keep_checkpoints: int = MISSING
-    save_buffer: bool = MISSING
-    save_best: bool = MISSING
-    best_by: str = MISSING
+    keep_checkpoints: int = MISSING  # periodic checkpoints kept besides last.pt and best.pt (0 = none)
     figure_every: int = MISSING
-    progress: bool = MISSING
+    eval_seed: int = 1000  # (ours) in-training evaluation episodes; flock-eval uses eval.seed (123), its test set
+    save_buffer: bool = True  # (ours) last.pt holds the replay buffer, so that a resumed run continues exactly
+    save_best: bool = True  # (ours) keep checkpoints/best.pt, the policy of the best in-training evaluation
+    # (ours) best = most quality-bar criteria met (success, CCBRR, CCBRO vs Olfati-Saber on the same episodes,
+    # connectivity), then the closest misses, then the margin, then the return; 'return' ranks by the return
+    # alone, which favoured crowded policies
+    best_by: str = "bar"
+    progress: bool = True  # a tqdm bar on stderr; false in sweeps and CI logs
 
 
 @dataclass
@@ -157,8 +133,8 @@ class Config:
     policy: str = MISSING
     num_threads: Optional[int] = None
     experiment_name: str = MISSING
-    env: EnvSchema = field(default_factory=EnvSchema)
-    algorithm: AlgorithmSchema = field(default_factory=AlgorithmSchema)
+    env: EnvSchema = field(default_factory=EnvSchema)  # type: ignore[valid-type]
+    algorithm: AlgorithmSchema = field(default_factory=AlgorithmSchema)  # type: ignore[valid-type]
     model: ModelSchema = field(default_factory=ModelSchema)
     replay: ReplaySchema = field(default_factory=ReplaySchema)
     logger: LoggerSchema = field(default_factory=LoggerSchema)

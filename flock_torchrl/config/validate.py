@@ -1,54 +1,77 @@
-"""Checks of composed values that a type alone cannot express (choices, ranges), naming the key."""
+"""Checks of composed values that a type alone cannot express (choices, ranges, cross-group limits), naming the key.
+
+The ranges of the env and algorithm settings live with their dataclasses (``FlockingConfig.validate``,
+``MADDPGConfig.validate``); this module runs them on the composed groups and checks the rest.
+"""
 from __future__ import annotations
 
-from omegaconf import DictConfig
+from typing import Any
 
-from flock_torchrl.envs.config import OBSTACLE_ORDERS, SCENARIOS
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from flock_torchrl.config.maddpg import MADDPGConfig
+from flock_torchrl.envs.config import FlockingConfig
 
 CHOICES = {
     "algorithm.name": ("maddpg", "per_maddpg"),
     "replay.name": ("uniform", "rank", "proportional"),
     "logger.backend": ("tensorboard", "csv", "none"),
     "policy": ("maddpg", "olfati_saber", "random"),
-    "env.scenario": tuple(SCENARIOS),
-    "env.obstacle_order": OBSTACLE_ORDERS,
     "train.best_by": ("bar", "return"),
 }
-POSITIVE_INTS = ("env.num_envs", "algorithm.batch_size", "algorithm.update_every", "replay.capacity",
-                 "train.episodes", "train.eval_every", "train.eval_episodes", "train.checkpoint_every",
-                 "eval.episodes", "eval.num_envs")
+POSITIVE_INTS = ("env.num_envs", "replay.capacity", "train.episodes", "train.eval_every", "train.eval_episodes",
+                 "train.checkpoint_every", "eval.episodes", "eval.num_envs")
+NON_NEGATIVE_INTS = ("train.keep_checkpoints",)
+DEVICE_TYPES = ("cpu", "cuda", "mps")
 
 
-def _get(cfg: DictConfig, dotted: str):
-    node = cfg
-    for part in dotted.split("."):
-        node = node[part]
-    return node
+def _container(node: DictConfig) -> dict[str, Any]:
+    return OmegaConf.to_container(node, resolve=True)  # type: ignore[return-value]
 
 
 def validate_config(cfg: DictConfig) -> DictConfig:
-    """Raises ``ValueError`` naming the first key whose value is not allowed; returns ``cfg``."""
+    """Raises ``ValueError`` naming the first key whose value is not allowed; returns ``cfg``.
+
+    Examples:
+        >>> validate_config(cfg)  # doctest: +SKIP
+        ValueError: config key replay.capacity=100 is smaller than algorithm.batch_size=1024: ...
+    """
     for key, allowed in CHOICES.items():
-        value = _get(cfg, key)
+        value = OmegaConf.select(cfg, key)
         if value not in allowed:
             raise ValueError(f"config key {key}={value!r} is not one of {list(allowed)}")
-    for key in POSITIVE_INTS:
-        value = _get(cfg, key)
-        if value < 1:
-            raise ValueError(f"config key {key}={value!r} must be >= 1")
-    if not 0 < cfg.algorithm.tau <= 1:
-        raise ValueError(f"config key algorithm.tau={cfg.algorithm.tau!r} must be in (0, 1]")
-    if not 0 < cfg.algorithm.lr_final_fraction <= 1:
+    for keys, low in ((POSITIVE_INTS, 1), (NON_NEGATIVE_INTS, 0)):
+        for key in keys:
+            value = OmegaConf.select(cfg, key)
+            if value < low:
+                raise ValueError(f"config key {key}={value!r} must be >= {low}")
+    env = _container(cfg.env)
+    env.pop("num_envs", None)  # the batch size, not a simulator field
+    FlockingConfig.from_dict(env, prefix="env.")
+    MADDPGConfig.from_dict(_container(cfg.algorithm), prefix="algorithm.")
+    if cfg.replay.capacity < cfg.algorithm.batch_size:
         raise ValueError(
-            f"config key algorithm.lr_final_fraction={cfg.algorithm.lr_final_fraction!r} must be in (0, 1]"
+            f"config key replay.capacity={cfg.replay.capacity} is smaller than algorithm.batch_size="
+            f"{cfg.algorithm.batch_size}: no batch could ever be drawn (raise replay.capacity or lower the batch size)"
         )
-    if not 0 <= cfg.algorithm.gamma <= 1:
-        raise ValueError(f"config key algorithm.gamma={cfg.algorithm.gamma!r} must be in [0, 1]")
-    if cfg.algorithm.learning_starts < cfg.algorithm.batch_size:
-        raise ValueError(
-            f"config key algorithm.learning_starts={cfg.algorithm.learning_starts} must be >= "
-            f"algorithm.batch_size={cfg.algorithm.batch_size}"
-        )
-    if not str(cfg.device).startswith(("cpu", "cuda", "mps")):
-        raise ValueError(f"config key device={cfg.device!r} is not a torch device")
+    check_device(str(cfg.device))
     return cfg
+
+
+def check_device(device: str) -> None:
+    """Raises ``ValueError`` if ``device`` is not a torch device type we support or is not present on this machine."""
+    try:
+        parsed = torch.device(device)
+    except (RuntimeError, TypeError):
+        raise ValueError(f"config key device={device!r} is not a torch device (e.g. cpu, cuda, cuda:1)") from None
+    if parsed.type not in DEVICE_TYPES:
+        raise ValueError(f"config key device={device!r} is not one of the device types {list(DEVICE_TYPES)}")
+    if parsed.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise ValueError(f"config key device={device!r}, but torch finds no CUDA GPU on this machine: use device=cpu")
+        if parsed.index is not None and parsed.index >= count:
+            raise ValueError(f"config key device={device!r}, but this machine has {count} CUDA GPU(s) (cuda:0 to cuda:{count - 1})")
+    if parsed.type == "mps" and not torch.backends.mps.is_available():
+        raise ValueError(f"config key device={device!r}, but torch finds no MPS device on this machine: use device=cpu")

@@ -1,4 +1,5 @@
 # training config of dynamic_maddpg.pt; trained for 18000 episodes
+# command: flock-train algorithm=maddpg env=dynamic env/reward=tuned env.obstacle_order=index seed=2 train.episodes=20000
 seed: 2
 device: cpu
 resume: null

@@ -1,4 +1,5 @@
 # training config of dynamic_per_maddpg.pt; trained for 38000 episodes
+# command: flock-train algorithm=per_maddpg env=dynamic seed=0
 seed: 0
 device: cpu
 resume: null

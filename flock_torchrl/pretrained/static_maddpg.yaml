@@ -1,4 +1,5 @@
 # training config of static_maddpg.pt; trained for 20000 episodes
+# command: flock-train algorithm=maddpg env=static env/reward=tuned env.obstacle_order=index seed=2 train.episodes=20000
 seed: 2
 device: cpu
 resume: null

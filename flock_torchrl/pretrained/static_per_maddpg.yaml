@@ -1,4 +1,5 @@
 # training config of static_per_maddpg.pt; trained for 38000 episodes
+# command: flock-train algorithm=per_maddpg env=static seed=3
 seed: 3
 device: cpu
 resume: null

@@ -30,10 +30,18 @@ TRANSITION_KEYS = [
 
 
 def flocking_config(env_cfg: DictConfig) -> FlockingConfig:
-    """The simulator's config from the ``env`` group (``num_envs`` is the batch size, not a simulator field)."""
+    """The simulator's config from the ``env`` group (``num_envs`` is the batch size, not a simulator field).
+
+    Keys the group lacks (a checkpoint's config older than the key) take ``FlockingConfig``'s defaults; those
+    whose default changed since are filled by :func:`flock_torchrl.trainers.checkpoint.migrate` on load.
+
+    Examples:
+        >>> flocking_config(OmegaConf.create({"scenario": "free", "num_envs": 8})).num_obstacles
+        0
+    """
     values: dict[str, Any] = OmegaConf.to_container(env_cfg, resolve=True)  # type: ignore[assignment]
     values.pop("num_envs", None)
-    return FlockingConfig.from_dict(values)
+    return FlockingConfig.from_dict(values, prefix="env.")
 
 
 def make_env(env_cfg: DictConfig, *, num_envs: int, seed: int, device: str) -> FlockingEnv:

@@ -13,7 +13,10 @@ from torchrl.data import TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import PrioritizedSampler
 
 FORMAT = "flock_torchrl.checkpoint"
-VERSION = 1
+VERSION = 2
+# Keys whose default changed since a format version, with the value that version's checkpoints were trained with
+# when their config lacks the key. Version 1 predates obstacle_order and always had the index layout.
+V1_ENV_DEFAULTS = {"obstacle_order": "index"}
 
 
 class CheckpointError(RuntimeError):
@@ -44,9 +47,29 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
         raise CheckpointError(f"checkpoint {str(path)!r} is corrupt or not a torch file: {error}") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{str(path)!r} is not a flock_torchrl checkpoint (no '{FORMAT}' format tag)")
+    payload = migrate(payload)
     if payload.get("version") != VERSION:
         raise CheckpointError(f"checkpoint {str(path)!r} has version {payload.get('version')!r}; expected {VERSION}")
     return payload
+
+
+def migrate(payload: dict[str, Any]) -> dict[str, Any]:
+    """A format-version-1 payload brought to the current version; other versions are returned as they are.
+
+    Version 1 configs may lack keys whose default has changed since (``V1_ENV_DEFAULTS``): they are filled with
+    the value that version ran with, so that the policy flies in the env it was trained in. ``payload`` itself is
+    not modified.
+
+    Examples:
+        >>> migrate({"version": 1, "config": {"env": {"scenario": "static"}}})["config"]["env"]["obstacle_order"]
+        'index'
+    """
+    if payload.get("version") != 1:
+        return payload
+    config = dict(payload.get("config") or {})
+    if "env" in config:
+        config["env"] = {**V1_ENV_DEFAULTS, **dict(config["env"])}
+    return {**payload, "config": config, "version": 2}
 
 
 # --------------------------------------------------------------------------- replay buffer

@@ -14,15 +14,23 @@ from flock_torchrl.trainers.builders import flocking_config
 
 
 def options(group: str) -> list[str]:
-    return sorted(p.stem for p in (Path(CONFIG_PATH) / group).glob("*.yaml") if not p.stem.startswith("_"))
+    return sorted(p.stem for p in (Path(CONFIG_PATH) / group).glob("*.yaml"))
 
 
 def test_groups_have_the_documented_options():
+    # every file of a group is a selectable choice: no base files that `env=_base` could pick
     assert options("env") == ["dynamic", "free", "static"]
+    assert options("env/reward") == ["contact", "contact_dynamic", "paper", "tuned"]
     assert options("algorithm") == ["maddpg", "per_maddpg"]
     assert options("replay") == ["proportional", "rank", "uniform"]
     assert options("logger") == ["csv", "none", "tensorboard"]
     assert options("experiment") == ["paper", "quick", "smoke"]
+
+
+@pytest.mark.parametrize("env, reward", list(itertools.product(options("env"), options("env/reward"))))
+def test_every_reward_preset_composes_with_every_scenario(compose_config, env, reward):
+    cfg = validate_config(compose_config(f"env={env}", f"env/reward={reward}"))
+    assert flocking_config(cfg.env).scenario == env
 
 
 @pytest.mark.parametrize(
@@ -51,12 +59,27 @@ def test_algorithm_picks_its_replay_unless_overridden(compose_config):
     assert compose_config("algorithm=maddpg", "replay=proportional").replay.name == "proportional"
 
 
-def test_env_yaml_matches_the_simulator_defaults(compose_config):
-    # FlockingConfig keeps defaults so the env can be used without Hydra; they must not drift from conf/. The one
-    # intended difference: the class keeps obstacle_order="index", the layout of checkpoints older than the key.
-    composed = flocking_config(compose_config("env=static").env)
-    assert composed == FlockingConfig(scenario="static", obstacle_order="nearest")
-    assert FlockingConfig().obstacle_order == "index"
+def test_the_defaults_come_from_the_dataclasses(compose_config):
+    # conf/ holds choices only: with the tuned preset, an env group is FlockingConfig's defaults, and the algorithm
+    # group MADDPGConfig's (the paper's numbers are checked in test_defaults_are_the_paper_run)
+    from flock_torchrl.config import MADDPGConfig
+
+    for scenario in ("free", "static", "dynamic"):
+        composed = flocking_config(compose_config(f"env={scenario}", "env/reward=tuned").env)
+        assert composed == FlockingConfig(scenario=scenario)
+    assert FlockingConfig().obstacle_order == "nearest"  # the training default, also without Hydra
+    for algorithm in ("maddpg", "per_maddpg"):
+        values = OmegaConf.to_container(compose_config(f"algorithm={algorithm}").algorithm)
+        assert values.pop("name") == algorithm and MADDPGConfig.from_dict(values) == MADDPGConfig()
+
+
+def test_scenarios_default_to_their_shipped_reward(compose_config):
+    rewards = {s: compose_config(f"env={s}").env.reward for s in ("free", "static", "dynamic")}
+    assert (rewards["free"].collision_cost, rewards["free"].obstacle_lookahead) == (0.05, 0.0)
+    assert (rewards["static"].obstacle_collision_cost, rewards["static"].obstacle_lookahead) == (0.3, 0.3)
+    assert (rewards["dynamic"].obstacle_collision_cost, rewards["dynamic"].obstacle_lookahead) == (0.3, 0.5)
+    paper = compose_config("env/reward=paper").env.reward
+    assert (paper.w_separation, paper.separation_margin, paper.cohesion_cap, paper.obstacle_lookahead) == (10, 0, None, 0)
 
 
 def test_spec_keys_exist(compose_config):
@@ -66,7 +89,7 @@ def test_spec_keys_exist(compose_config):
 
 
 @pytest.mark.parametrize("override, key", [("env.n_robot=4", "n_robot"), ("train.episode=3", "episode"),
-                                           ("algorithm.noise.sigma=0.1", "sigma")])
+                                           ("algorithm.noise.sigma=0.1", "sigma"), ("env.reward.w_gaol=1", "w_gaol")])
 def test_misspelled_key_fails_at_compose_time(compose_config, override, key):
     with pytest.raises((ConfigCompositionException, ConfigKeyError)) as info:
         compose_config(override)
@@ -74,7 +97,9 @@ def test_misspelled_key_fails_at_compose_time(compose_config, override, key):
 
 
 @pytest.mark.parametrize("override, key", [("env.n_robots=three", "n_robots"), ("algorithm.batch_size=1.5", "batch_size"),
-                                           ("train.progress=maybe", "progress")])
+                                           ("train.progress=maybe", "progress"),
+                                           ("env.reward.cohesion_cap=big", "cohesion_cap"),
+                                           ("algorithm.noise.anneal_fraction=most", "anneal_fraction")])
 def test_wrong_type_fails_at_compose_time(compose_config, override, key):
     with pytest.raises((ConfigCompositionException, ValidationError)) as info:
         compose_config(override)
@@ -83,11 +108,13 @@ def test_wrong_type_fails_at_compose_time(compose_config, override, key):
 
 @pytest.mark.parametrize("override, message", [
     ("policy=greedy", "policy='greedy'"),
-    ("algorithm.tau=2.0", "algorithm.tau=2.0"),
+    ("algorithm.tau=2.0", "algorithm.tau must be in (0, 1], got 2.0"),
     ("env.num_envs=0", "env.num_envs=0"),
-    ("env.scenario=maze", "env.scenario='maze'"),
-    ("env.obstacle_order=closest", "env.obstacle_order='closest'"),
-    ("algorithm.lr_final_fraction=0", "algorithm.lr_final_fraction=0"),
+    ("env.scenario=maze", "unknown env.scenario 'maze'"),
+    ("env.obstacle_order=closest", "unknown env.obstacle_order 'closest'"),
+    ("env.rho_p=0.05", "env.rho_p (0.05) must be > rho_o"),
+    ("env.reward.w_goal=-1", "env.reward.w_goal must be >= 0"),
+    ("algorithm.lr_final_fraction=0", "algorithm.lr_final_fraction must be in (0, 1], got 0.0"),
 ])
 def test_bad_values_are_rejected_naming_the_key(compose_config, override, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
@@ -99,7 +126,10 @@ def test_bad_group_option_fails(compose_config):
         compose_config("replay=lifo")
 
 
-def test_a_typo_inside_a_config_file_fails_at_compose_time(tmp_path):
+@pytest.mark.parametrize("path, line, key", [("model/mlp.yaml", "  num_cell: 32\n", "num_cell"),
+                                             ("env/reward/contact.yaml", "obstacle_lookahed: 0.3\n", "obstacle_lookahed"),
+                                             ("env/static.yaml", "n_robot: 4\n", "n_robot")])
+def test_a_typo_inside_a_config_file_fails_at_compose_time(tmp_path, path, line, key):
     import shutil
 
     from hydra import compose, initialize_config_dir
@@ -110,14 +140,14 @@ def test_a_typo_inside_a_config_file_fails_at_compose_time(tmp_path):
     setup()
     conf = tmp_path / "conf"
     shutil.copytree(CONFIG_PATH, conf)
-    with open(conf / "model" / "mlp.yaml", "a") as handle:
-        handle.write("  num_cell: 32\n")
+    with open(conf / path, "a") as handle:
+        handle.write(line)
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
         with pytest.raises(ConfigCompositionException) as info:
             compose(config_name="config")
     GlobalHydra.instance().clear()
-    assert "num_cell" in str(info.value) + str(info.value.__cause__)
+    assert key in str(info.value) + str(info.value.__cause__)
 
 
 def test_lr_schedule_decays_linearly_to_the_final_fraction(compose_config):
