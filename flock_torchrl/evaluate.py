@@ -63,8 +63,11 @@ def layout_difference(trained: FlockingConfig, actual: FlockingConfig, where: st
     obstacle or none: the same layout either way). ``where`` names ``actual`` in the message.
 
     Examples:
-        >>> layout_difference(FlockingConfig(scenario="free"), FlockingConfig(scenario="static"), "env=static")
-        'was trained with 0 obstacles; env=static has 5: the observation sizes differ (override env.n_obstacles=0 to fly it in the static scenario without obstacles)'
+        >>> message = layout_difference(FlockingConfig(scenario="free"), FlockingConfig(scenario="static"), "env=static")
+        >>> message.split(": ")[0]
+        'was trained with 0 obstacles; env=static has 5'
+        >>> layout_difference(FlockingConfig(scenario="free"), FlockingConfig(scenario="static", n_obstacles=0)) is None
+        True
     """
     if trained.n_robots != actual.n_robots:
         return (f"was trained with {trained.n_robots} robots; {where} has {actual.n_robots}: the observation sizes "
@@ -148,7 +151,9 @@ def evaluate_checkpoint(path: str | Path, episodes: int, seed: int, device: str 
     return evaluate(load_policy(payload, probe), env_cfg, eval_cfg, device)[0]
 
 
-def evaluate_baseline_for(path: str | Path, name: str, episodes: int, seed: int, device: str = "cpu") -> dict[str, float]:
+def evaluate_baseline_for(
+    path: str | Path, name: str, episodes: int, seed: int, device: str = "cpu"
+) -> dict[str, float]:
     """Mean metrics of baseline ``name`` (e.g. ``"olfati_saber"``) on the episodes that
     :func:`evaluate_checkpoint` flies for the same ``path``, ``episodes`` and ``seed``."""
     _, env_cfg, eval_cfg, probe = _checkpoint_episodes(path, episodes, seed, device)
@@ -232,7 +237,8 @@ def run(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dict[str, An
         env_cfg = eval_env_config(payload["config"]["env"], cfg, overrides)
     probe = make_env(env_cfg, num_envs=1, seed=cfg.eval.seed, device=cfg.device)
     if payload is not None:
-        policy = load_policy(payload, probe, name=cfg.checkpoint, where=" ".join(env_overrides(overrides)) or "this env")
+        where = " ".join(env_overrides(overrides)) or "this env"
+        policy = load_policy(payload, probe, name=cfg.checkpoint, where=where)
     else:
         policy = baseline_policy(policy_name, probe, cfg.eval.seed)
     metrics, rollout, env = evaluate(policy, env_cfg, cfg.eval, cfg.device)

@@ -34,7 +34,8 @@ class NoiseConfig:
                 raise ValueError(f"{prefix}{name} must be a finite number >= 0 (a standard deviation), got {value!r}")
         if not (_is_number(self.anneal_fraction) and 0 <= self.anneal_fraction <= 1):
             raise ValueError(
-                f"{prefix}anneal_fraction must be in [0, 1] (a fraction of train.episodes), got {self.anneal_fraction!r}"
+                f"{prefix}anneal_fraction must be in [0, 1] (a fraction of train.episodes), "
+                f"got {self.anneal_fraction!r}"
             )
         return self
 
@@ -71,7 +72,8 @@ class MADDPGConfig:
 
     def validate(self, prefix: str = "") -> MADDPGConfig:
         """Raises ``ValueError`` naming the first key (as ``prefix + name``) whose value is not allowed."""
-        for name, low, high, closed in (("gamma", 0, 1, True), ("tau", 0, 1, False), ("lr_final_fraction", 0, 1, False)):
+        unit_ranges = (("gamma", 0, 1, True), ("tau", 0, 1, False), ("lr_final_fraction", 0, 1, False))
+        for name, low, high, closed in unit_ranges:
             value = getattr(self, name)
             inside = _is_number(value) and (low <= value if closed else low < value) and value <= high
             if not inside:

@@ -70,8 +70,12 @@ def check_device(device: str) -> None:
     if parsed.type == "cuda":
         count = torch.cuda.device_count() if torch.cuda.is_available() else 0
         if count == 0:
-            raise ValueError(f"config key device={device!r}, but torch finds no CUDA GPU on this machine: use device=cpu")
+            raise ValueError(
+                f"config key device={device!r}, but torch finds no CUDA GPU on this machine: use device=cpu"
+            )
         if parsed.index is not None and parsed.index >= count:
-            raise ValueError(f"config key device={device!r}, but this machine has {count} CUDA GPU(s) (cuda:0 to cuda:{count - 1})")
+            raise ValueError(
+                f"config key device={device!r}, but this machine has {count} CUDA GPU(s) (cuda:0 to cuda:{count - 1})"
+            )
     if parsed.type == "mps" and not torch.backends.mps.is_available():
         raise ValueError(f"config key device={device!r}, but torch finds no MPS device on this machine: use device=cpu")

@@ -89,7 +89,9 @@ class RewardConfig:
         if self.speed_limit <= 0:
             raise ValueError(f"{prefix}speed_limit must be > 0 (a speed in m/s), got {self.speed_limit!r}")
         if self.obstacle_lookahead < 0:
-            raise ValueError(f"{prefix}obstacle_lookahead must be >= 0 (a time in seconds), got {self.obstacle_lookahead!r}")
+            raise ValueError(
+                f"{prefix}obstacle_lookahead must be >= 0 (a time in seconds), got {self.obstacle_lookahead!r}"
+            )
         return self
 
 
@@ -173,7 +175,9 @@ class FlockingConfig:
                 f"unknown {prefix}obstacle_order {self.obstacle_order!r}; expected one of {list(OBSTACLE_ORDERS)}"
             )
         if self.rho_p <= self.rho_o:
-            raise ValueError(f"{prefix}rho_p ({self.rho_p}) must be > rho_o ({self.rho_o}): the paper requires ρ_p > ρ_o")
+            raise ValueError(
+                f"{prefix}rho_p ({self.rho_p}) must be > rho_o ({self.rho_o}): the paper requires ρ_p > ρ_o"
+            )
         if not (-self.arena_half_size <= self.target_low < self.target_high <= self.arena_half_size):
             raise ValueError(
                 f"{prefix}target area [{self.target_low}, {self.target_high}] must lie inside the arena "

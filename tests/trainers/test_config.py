@@ -79,7 +79,8 @@ def test_scenarios_default_to_their_shipped_reward(compose_config):
     assert (rewards["static"].obstacle_collision_cost, rewards["static"].obstacle_lookahead) == (0.3, 0.3)
     assert (rewards["dynamic"].obstacle_collision_cost, rewards["dynamic"].obstacle_lookahead) == (0.3, 0.5)
     paper = compose_config("env/reward=paper").env.reward
-    assert (paper.w_separation, paper.separation_margin, paper.cohesion_cap, paper.obstacle_lookahead) == (10, 0, None, 0)
+    paper_values = (paper.w_separation, paper.separation_margin, paper.cohesion_cap, paper.obstacle_lookahead)
+    assert paper_values == (10, 0, None, 0)
 
 
 def test_spec_keys_exist(compose_config):

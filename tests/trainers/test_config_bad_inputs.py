@@ -18,7 +18,8 @@ def one_line_error(compose_config, *overrides: str) -> str:
 
 def test_a_replay_smaller_than_a_batch_is_refused(compose_config):
     message = one_line_error(compose_config, "experiment=smoke", "replay.capacity=32")
-    assert "replay.capacity=32 is smaller than algorithm.batch_size=64" in message and "raise replay.capacity" in message
+    assert "replay.capacity=32 is smaller than algorithm.batch_size=64" in message
+    assert "raise replay.capacity" in message
 
 
 @pytest.mark.integration

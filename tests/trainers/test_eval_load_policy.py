@@ -28,7 +28,8 @@ def test_a_v1_config_without_obstacle_order_is_migrated_to_the_index_layout(tmp_
 
 def test_migration_keeps_an_explicit_order():
     payload = v1_payload("static_per_maddpg")
-    assert migrate(payload)["config"]["env"]["obstacle_order"] == payload["config"]["env"]["obstacle_order"] == "nearest"
+    assert payload["config"]["env"]["obstacle_order"] == "nearest"
+    assert migrate(payload)["config"]["env"]["obstacle_order"] == "nearest"
     current = {"version": 2, "config": {"env": {}}}
     assert migrate(current) is current
 
