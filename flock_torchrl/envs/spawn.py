@@ -1,4 +1,4 @@
-"""Initial conditions: start lattice, target draw, obstacle draw with a clearance guarantee (SPEC §2)."""
+"""Initial conditions: start lattice, target draw, obstacle draw with a clearance guarantee."""
 from __future__ import annotations
 
 import math

@@ -1,8 +1,8 @@
-"""The paper's per-episode evaluation indices (§V.B; SPEC §3), computed from a rollout tensordict.
+"""The paper's per-episode evaluation indices (§V.B), computed from a rollout tensordict.
 
 Which positions: the state *after* each step, ``("next", "state", ...)``. A rollout of T steps then scores
 the T states the policy produced (``p^1 .. p^T``), the same states the step rewards are computed on
-(SPEC §2), and "the last step" of the success test is the final state ``p^T``. The reset state ``p^0`` is
+(see :mod:`flock_torchrl.envs`), and "the last step" of the success test is the final state ``p^T``. The reset state ``p^0`` is
 fixed by the env (the start lattice) and says nothing about the policy, so it is left out.
 
 Which steps: if the rollout carries ``("next", "done")``, only the steps up to and including the first

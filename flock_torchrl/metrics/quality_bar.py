@@ -1,4 +1,4 @@
-"""Issue 5's quality bar: which of its four criteria a policy's evaluation metrics meet.
+"""The quality bar of the shipped PER-MADDPG policies: which of its four criteria a policy's evaluation metrics meet.
 
 The bar, for the shipped PER-MADDPG policies: success ≥ 0.95 (free), ≥ 0.90 (static), ≥ 0.85 (dynamic);
 CCBRR ≤ 0.5 pair-steps per episode; CCBRO no higher than the Olfati-Saber controller's on the same episodes;
@@ -21,7 +21,7 @@ def _issue_min_success() -> dict[str, float]:
 
 @dataclass(frozen=True)
 class QualityBar:
-    """Thresholds of the bar; the defaults are issue 5's.
+    """Thresholds of the bar; the defaults are the bar the shipped policies are held to.
 
     Examples:
         >>> bar = QualityBar()

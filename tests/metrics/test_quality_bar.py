@@ -1,4 +1,4 @@
-"""QualityBar: issue 5's thresholds, each criterion on its own."""
+"""QualityBar: the shipped policies' thresholds, each criterion on its own."""
 from __future__ import annotations
 
 import pytest
