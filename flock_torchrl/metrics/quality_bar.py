@@ -2,8 +2,9 @@
 
 The bar, for the shipped PER-MADDPG policies: success ≥ 0.95 (free), ≥ 0.90 (static), ≥ 0.85 (dynamic);
 CCBRR ≤ 0.5 pair-steps per episode; CCBRO no higher than the Olfati-Saber controller's on the same episodes;
-connectivity ≥ 0.95. ``benchmarks/quality_bar.py`` checks it on the test episodes, and
-``flock_torchrl.trainers.export --select bar`` uses it to choose among checkpoints on validation episodes.
+connectivity ≥ 0.95. ``python -m flock_torchrl.analysis.bar_report`` checks it on the test episodes;
+``flock-export --select bar`` and the trainer's ``best.pt`` (``train.best_by=bar``) use :meth:`QualityBar.score` to
+choose among checkpoints on validation episodes.
 """
 from __future__ import annotations
 
