@@ -13,6 +13,9 @@ actor_regularization: 0.01    # (ours) x10 openai/maddpg's 1e-3 * mean(pre-tanh^
                               # where the bang-bang start broke the chain (docs/reward_design.md)
 sample_per_agent: true
 parameter_sharing: false      # the paper's future work; off by default
+update_mode: batched     # (ours) batched = the N agents' critic and actor steps of a round in one stacked pass (same
+                         # math; all N batches are sampled before the N priority updates); sequential = agent by
+                         # agent, Algorithm 1 as written (needed for parameter_sharing=true)
 noise:
   # (ours) additive Gaussian exploration in force units (|F| <= 2), annealed linearly
   sigma_init: 1.0

@@ -92,6 +92,7 @@ class AlgorithmSchema:
     actor_regularization: float = MISSING
     sample_per_agent: bool = MISSING
     parameter_sharing: bool = MISSING
+    update_mode: str = MISSING
     noise: NoiseSchema = field(default_factory=NoiseSchema)
 
 

@@ -7,6 +7,7 @@ from flock_torchrl.envs.config import OBSTACLE_ORDERS, SCENARIOS
 
 CHOICES = {
     "algorithm.name": ("maddpg", "per_maddpg"),
+    "algorithm.update_mode": ("sequential", "batched"),
     "replay.name": ("uniform", "rank", "proportional"),
     "logger.backend": ("tensorboard", "csv", "none"),
     "policy": ("maddpg", "olfati_saber", "random"),

@@ -12,7 +12,7 @@ from torchrl.data.replay_buffers.scheduler import LinearScheduler
 
 from flock_torchrl.envs import FlockingConfig, FlockingEnv
 from flock_torchrl.modules import AnnealedGaussianNoise, make_maddpg_actor, make_maddpg_critic
-from flock_torchrl.objectives import MADDPGLoss, MADDPGOptimizers
+from flock_torchrl.objectives import BatchedMADDPGUpdate, MADDPGLoss, MADDPGOptimizers
 from flock_torchrl.replay import GatherTensorStorage
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU}
@@ -70,6 +70,16 @@ def make_optimizers(cfg: DictConfig, loss: MADDPGLoss) -> MADDPGOptimizers:
         loss, actor_lr=cfg.algorithm.actor_lr, critic_lr=cfg.algorithm.critic_lr,
         max_grad_norm=cfg.algorithm.max_grad_norm, fused=cfg.algorithm.fused_adam,
     )
+
+
+def make_batched_update(cfg: DictConfig, loss: MADDPGLoss, optimizers: MADDPGOptimizers) -> BatchedMADDPGUpdate | None:
+    """The one-pass update of all agents for ``algorithm.update_mode=batched``; ``None`` for the sequential loop."""
+    if cfg.algorithm.update_mode == "sequential":
+        return None
+    if cfg.algorithm.parameter_sharing:
+        raise ValueError("config key algorithm.update_mode=batched needs separate networks per agent, got "
+                         "algorithm.parameter_sharing=true; set algorithm.update_mode=sequential")
+    return BatchedMADDPGUpdate(loss, optimizers)
 
 
 def make_noise(cfg: DictConfig, env: FlockingEnv) -> AnnealedGaussianNoise:

@@ -25,6 +25,7 @@ from flock_torchrl.objectives import ForeachSoftUpdate
 from flock_torchrl.trainers.builders import (
     TRANSITION_KEYS,
     lr_scale,
+    make_batched_update,
     make_beta_scheduler,
     make_env,
     make_loss,
@@ -68,6 +69,7 @@ class MADDPGTrainer:
         self.eval_env = make_env(cfg.env, num_envs=cfg.train.eval_episodes, seed=cfg.train.eval_seed, device=cfg.device)
         self.loss = make_loss(cfg, self.env)
         self.optimizers = make_optimizers(cfg, self.loss)
+        self.batched_update = make_batched_update(cfg, self.loss, self.optimizers)
         self.target_updater = ForeachSoftUpdate(self.loss, tau=cfg.algorithm.tau)
         self.noise = make_noise(cfg, self.env)
         self.policy = TensorDictSequential(self.loss.actor_network, self.noise)
@@ -132,20 +134,37 @@ class MADDPGTrainer:
         return self.counters.transitions >= self.counters.updates_due_at and len(self.buffer) >= self.cfg.algorithm.batch_size
 
     def update_round(self) -> None:
-        """Algorithm 1, lines 10-21: per robot sample, critic step, priority update, actor step; soft update."""
-        prioritized = self.cfg.replay.prioritized
-        per_agent_sample = self.cfg.algorithm.sample_per_agent
-        batch = None
-        stats = []
+        """Algorithm 1, lines 10-21: per robot sample, critic step, priority update, actor step; soft update.
+
+        ``algorithm.update_mode=sequential`` runs the robots one after another, as written. ``batched`` draws the N
+        batches first, steps every robot's critic and then every actor in one stacked pass (the same math per
+        robot), then updates the priorities robot by robot: robot i + 1's batch is drawn before robot i's
+        priority update instead of after it.
+        """
         if self.cfg.algorithm.lr_final_fraction < 1.0:
             self.optimizers.set_lr_scale(lr_scale(self.cfg, self.counters.update_rounds))
+        if self.batched_update is None:
+            stats = self._sequential_agent_updates()
+        else:
+            stats = self._batched_agent_updates()
+        with self.timer("update"):
+            self.target_updater.step()
+        if self.beta_scheduler is not None:
+            self.beta_scheduler.step()
+        self._round_stats.append(stats)
+        self.counters.update_rounds += 1
+        self.counters.updates_due_at += self.cfg.algorithm.update_every
+
+    def _sequential_agent_updates(self) -> torch.Tensor:
+        """Robot by robot: sample, critic loss, priority update, critic step, actor step. Stats ``[N, 6]``."""
+        batch, stats = None, []
         for agent in range(self.loss.n_agents):
-            if batch is None or per_agent_sample:
+            if batch is None or self.cfg.algorithm.sample_per_agent:
                 with self.timer("replay_sample"):
                     batch = self.buffer.sample()
             with self.timer("update"):
                 value_loss, abs_td_error = self.loss.value_loss(batch, agent=agent)
-            if prioritized:
+            if self.cfg.replay.prioritized:
                 with self.timer("replay_priority"):
                     self.buffer.update_priority(batch["index"], abs_td_error)
             with self.timer("update"):
@@ -154,13 +173,25 @@ class MADDPGTrainer:
                 actor_grad = self.optimizers.step_actor(agent, actor_loss)
             stats.append(torch.stack([value_loss.detach(), actor_loss.detach(), abs_td_error.mean(),
                                       abs_td_error.max(), critic_grad.detach(), actor_grad.detach()]))
+        return torch.stack(stats)
+
+    def _batched_agent_updates(self) -> torch.Tensor:
+        """All N batches, one stacked critic and actor pass, then the N priority updates. Stats ``[N, 6]``."""
+        n = self.loss.n_agents
+        with self.timer("replay_sample"):
+            if self.cfg.algorithm.sample_per_agent:
+                batches = [self.buffer.sample() for _ in range(n)]
+            else:
+                batches = [self.buffer.sample()] * n
         with self.timer("update"):
-            self.target_updater.step()
-        if self.beta_scheduler is not None:
-            self.beta_scheduler.step()
-        self._round_stats.append(torch.stack(stats))
-        self.counters.update_rounds += 1
-        self.counters.updates_due_at += self.cfg.algorithm.update_every
+            result = self.batched_update.step(batches)
+        if self.cfg.replay.prioritized:
+            with self.timer("replay_priority"):
+                for batch, abs_td_error in zip(batches, result.abs_td_error, strict=True):
+                    self.buffer.update_priority(batch["index"], abs_td_error)
+        td = result.abs_td_error
+        return torch.stack([result.value_loss, result.actor_loss, td.mean(-1), td.amax(-1),
+                            result.critic_grad_norm, result.actor_grad_norm], dim=-1)
 
     def _drain_round_stats(self) -> dict[str, float]:
         if not self._round_stats:
