@@ -9,6 +9,9 @@ reset of the envs whose episode ended (all of them every 60 steps, by truncation
   spec checks, ``step_mdp``, and the partial ``reset`` of done envs. The headline number.
 * ``flocking_nearest`` (extra): the same with ``obstacle_order="nearest"`` (a sort of each robot's obstacle
   blocks per step): what that option costs.
+* ``flocking_nearest_compiled`` (extra): ``obstacle_order="nearest"`` (the training default) with
+  ``compile_kernel=True``; its one-off compile is timed apart (``compile_s``, wall clock: inductor compiles in
+  worker processes).
 * ``flocking_rollout`` (extra): ``env.rollout(steps, policy, break_when_any_done=False)`` with a constant
   policy: the same steps plus stacking the trajectory.
 * ``flocking_raw`` (extra, diagnostic): ``env._step(td)`` and ``env._reset(td)`` called directly, bypassing
@@ -55,7 +58,7 @@ from plain_torch_flocking import PlainTorchFlocking, PlainTorchFlockingEnvLast  
 from flock_torchrl.envs import FlockingEnv  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "env.json"
-IMPLS = ("flocking", "flocking_compiled", "flocking_nearest", "flocking_rollout", "flocking_raw", "plain_torch",
+IMPLS = ("flocking", "flocking_compiled", "flocking_nearest", "flocking_nearest_compiled", "flocking_rollout", "flocking_raw", "plain_torch",
          "plain_torch_envlast", "vmas")
 # Goals the project reports against (measured, never assumed).
 GOALS = {"flocking_at_1024_min": 1_000_000, "vs_vmas_at_1024_min": 25.0, "vs_plain_at_1024_min": 0.5,
@@ -166,6 +169,8 @@ FACTORIES: dict[str, Callable[[int, argparse.Namespace], Runner]] = {
     "flocking": make_flocking,
     "flocking_compiled": lambda num_envs, args: make_flocking(num_envs, args, compile_kernel=True),
     "flocking_nearest": lambda num_envs, args: make_flocking(num_envs, args, obstacle_order="nearest"),
+    "flocking_nearest_compiled": lambda num_envs, args: make_flocking(num_envs, args, compile_kernel=True,
+                                                                      obstacle_order="nearest"),
     "flocking_rollout": make_flocking_rollout,
     "flocking_raw": make_flocking_raw,
     "plain_torch": make_plain,
@@ -184,9 +189,12 @@ def measure(num_envs: int, impls: list[str], args: argparse.Namespace) -> dict[s
     """Env-steps/s of every implementation by CPU time and by wall time, repeats interleaved."""
     runners = {name: FACTORIES[name](num_envs, args) for name in impls}
     steps = {name: (args.vmas_steps if name == "vmas" else args.steps) for name in impls}
-    for name, run in runners.items():  # warm-up: one episode and a reset
+    samples: dict[str, dict[str, list[float]]] = {"cpu": {n: [] for n in impls}, "wall": {n: [] for n in impls},
+                                                  "warmup_wall_s": {}}
+    for name, run in runners.items():  # warm-up: one episode and a reset (and the compile of a compiled kernel)
+        wall = time.perf_counter()
         run(args.warmup)
-    samples: dict[str, dict[str, list[float]]] = {"cpu": {n: [] for n in impls}, "wall": {n: [] for n in impls}}
+        samples["warmup_wall_s"][name] = time.perf_counter() - wall
     for _ in range(args.repeats):
         for name, run in runners.items():
             sync(args.device)
@@ -215,11 +223,13 @@ def summarize(num_envs: int, samples: dict[str, dict[str, list[float]]], clock: 
     row["ratio_flocking_compiled_vmas"] = ratio(med["flocking_compiled"], med["vmas"])
     row["ratio_flocking_plain_envlast"] = ratio(med["flocking"], med["plain_torch_envlast"])
     row["ratio_flocking_nearest_flocking"] = ratio(med["flocking_nearest"], med["flocking"])
+    row["ratio_flocking_nearest_compiled_nearest"] = ratio(med["flocking_nearest_compiled"], med["flocking_nearest"])
     row["ratio_flocking_raw_plain"] = ratio(med["flocking_raw"], med["plain_torch"])
     row["ratio_flocking_raw_plain_envlast"] = ratio(med["flocking_raw"], med["plain_torch_envlast"])
     row[f"{other}_clock_steps_per_s"] = {
         name: (statistics.median(samples[other][name]) if name in samples[other] else None) for name in IMPLS
     }
+    row["warmup_wall_s"] = samples["warmup_wall_s"]  # includes the one-off compile of compiled kernels
     row["samples"] = samples
     return row
 

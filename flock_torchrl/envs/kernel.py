@@ -59,10 +59,10 @@ def observe(world: WorldState, geo: dict[str, torch.Tensor], topology: Topology,
     """Observations ``[B, N, obs_dim]`` of the state ``world`` (with shared perception, Fig. 2)."""
     adjacency = communication_graph(geo["robot_dist"], config.rho_c, topology.not_self)
     seen = shared_perception(adjacency, geo["obstacle_dist"], config.rho_p)
-    order = nearest_first(geo["obstacle_dist"], seen) if config.obstacle_order == "nearest" else None
+    slots = nearest_first(geo["obstacle_dist"], seen) if config.obstacle_order == "nearest" else None
     return build_observation(
         world.pos, world.vel, geo["target_offsets"], geo["robot_offsets"], geo["obstacle_offsets"],
-        world.obstacle_vel, seen, topology.others, order,
+        world.obstacle_vel, seen, topology.others, slots,
     )
 
 

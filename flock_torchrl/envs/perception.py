@@ -44,19 +44,27 @@ def other_pair_index(n: int, device: torch.device | str) -> torch.Tensor:
 
 
 def nearest_first(obstacle_dist: torch.Tensor, seen: torch.Tensor) -> torch.Tensor:
-    """Per robot, the obstacle indices ``[N, M, B]`` ordered perceived-nearest first, unperceived last.
+    """Per robot, the slot ``[N, M, B]`` of each obstacle when ordered perceived-nearest first, unperceived last.
+
+    Slot of obstacle k = the number of obstacles that come before it: nearer ones, and equally near ones of a
+    lower index (a stable order; all unperceived obstacles tie at infinity, so they keep their index order).
+    Counting by pairwise comparisons costs ``M²`` elementwise ops per robot, much less than a sort of ``M``
+    values along a middle dim on the CPU.
 
     Args:
         obstacle_dist: ``[N, M, B]``.  seen: ``[N, M, B]`` bool (:func:`shared_perception`).
 
     Examples:
-        >>> dist = torch.tensor([[[0.25], [0.05], [0.2]]])  # one robot, three obstacles, one env
-        >>> seen = torch.tensor([[[True], [True], [False]]])
-        >>> nearest_first(dist, seen).squeeze(-1).tolist()
-        [[1, 0, 2]]
+        >>> dist = torch.tensor([[[0.2], [0.05], [0.2], [0.1]]])  # one robot, four obstacles, one env
+        >>> seen = torch.tensor([[[True], [True], [True], [False]]])
+        >>> nearest_first(dist, seen).squeeze(-1).tolist()  # 1 first, then 0 and 2 (a tie), the unseen 3 last
+        [[1, 0, 2, 3]]
     """
     key = torch.where(seen, obstacle_dist, torch.full_like(obstacle_dist, float("inf")))
-    return key.argsort(dim=1, stable=True)
+    m = key.shape[1]
+    other, this = key.unsqueeze(2), key.unsqueeze(1)  # [N, M(other), 1, B], [N, 1, M(this), B]
+    lower_index = torch.ones(m, m, dtype=torch.bool, device=key.device).triu(1).unsqueeze(-1)  # other < this
+    return ((other < this) | ((other == this) & lower_index)).sum(1)
 
 
 def build_observation(
@@ -68,7 +76,7 @@ def build_observation(
     obstacle_vel: torch.Tensor,
     seen: torch.Tensor,
     others: torch.Tensor,
-    order: torch.Tensor | None = None,
+    slots: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Robot-centric observation ``[B, N, obs_dim]`` from env-last inputs.
 
@@ -76,7 +84,8 @@ def build_observation(
     robots' relative positions (2(N-1), j in increasing order, x then y) and relative velocities (2(N-1)),
     then for every obstacle k its relative position (2), relative velocity (2) and a seen flag (1).
     Unseen obstacles are all zeros, so an observation never holds what its robot cannot perceive.
-    With ``order`` (``[N, M, B]``, e.g. :func:`nearest_first`) robot i's slot s holds obstacle ``order[i, s]``.
+    With ``slots`` (``[N, M, B]``, e.g. :func:`nearest_first`) robot i's obstacle k goes to slot ``slots[i, k]``
+    (a permutation of ``0..M-1`` per robot and env).
 
     Args:
         robot_pos, robot_vel, target_offsets: ``[N, 2, B]``.
@@ -90,8 +99,9 @@ def build_observation(
     seen_f = seen.to(robot_pos.dtype).unsqueeze(2)  # [N, M, 1, B]
     obstacle_rel_vel = pairwise_offsets(robot_vel, obstacle_vel)
     obstacle_block = torch.cat([obstacle_offsets * seen_f, obstacle_rel_vel * seen_f, seen_f], dim=2)
-    if order is not None:
-        obstacle_block = obstacle_block.gather(1, order.unsqueeze(2).expand_as(obstacle_block))
+    if slots is not None:
+        index = slots.unsqueeze(2).expand_as(obstacle_block)
+        obstacle_block = torch.empty_like(obstacle_block).scatter_(1, index, obstacle_block)
     features = torch.cat(
         [robot_pos, robot_vel, target_offsets, other_pos, other_vel, obstacle_block.reshape(n, -1, b)], dim=1
     )  # [N, F, B]
