@@ -5,6 +5,8 @@ forward/backward + grad clip + Adam step; then a soft update of all targets.
 
 * flock_torchrl: ``MADDPGLoss.value_loss`` / ``actor_loss`` on a TensorDict batch, ``MADDPGOptimizers``, and
   either ``torchrl.objectives.SoftUpdate`` or ``flock_torchrl.objectives.ForeachSoftUpdate``.
+* flock_torchrl batched: ``BatchedMADDPGUpdate`` (every agent's critic and actor steps in one stacked pass, the
+  same math) and ``ForeachSoftUpdate``: ``algorithm.update_mode=batched``, the trainer's default.
 * reference: plain ``nn.Linear`` MLPs, plain tensors, ``torch._foreach_lerp_`` for the soft update.
 
 Adam runs either with PyTorch's default (for-loop on CPU) or ``fused=True``, the same on both sides.
@@ -12,7 +14,8 @@ Adam runs either with PyTorch's default (for-loop on CPU) or ``fused=True``, the
 Two sampling modes: ``per_agent`` (a fresh batch per agent, as PER does: target actions recomputed for each
 agent) and ``shared`` (one batch per round: target actions computed once per round). Both sides do exactly
 the same arithmetic; the ratio is the framework overhead. Threads pinned, implementations interleaved in
-short blocks of rounds, medians.
+short blocks of rounds, medians. With one thread the clock is the process CPU time (``time.process_time``: other
+jobs on a shared machine do not inflate it by descheduling us), else wall time.
 
 Usage: ``python benchmarks/bench_maddpg_update.py [--rounds 300] [--block-size 5] [--threads 1 2]``
 """
@@ -34,7 +37,7 @@ from torchrl.data import Bounded
 from torchrl.objectives import SoftUpdate
 
 from flock_torchrl.modules import make_maddpg_actor, make_maddpg_critic
-from flock_torchrl.objectives import ForeachSoftUpdate, MADDPGLoss, MADDPGOptimizers
+from flock_torchrl.objectives import BatchedMADDPGUpdate, ForeachSoftUpdate, MADDPGLoss, MADDPGOptimizers
 
 RESULTS = Path(__file__).parent / "results" / "maddpg_update.json"
 
@@ -127,6 +130,7 @@ class TorchRLMADDPG:
         args: argparse.Namespace,
         fused_adam: bool,
         updater_class: type[SoftUpdate],
+        batched: bool = False,
     ) -> None:
         spec = Bounded(-max_force, max_force, shape=(n, act_dim))
         actor = make_maddpg_actor(spec, obs_dim, num_cells=width)
@@ -138,8 +142,13 @@ class TorchRLMADDPG:
             self.loss, actor_lr=args.lr, critic_lr=args.lr, max_grad_norm=0.5, **adam
         )
         self.n = n
+        self.batched = BatchedMADDPGUpdate(self.loss, self.optimizers) if batched else None
 
     def round(self, batches: list[TensorDict], shared: bool) -> None:
+        if self.batched is not None:
+            self.batched.step([batches[0]] * self.n if shared else batches)
+            self.updater.step()
+            return
         next_action = self.loss.target_next_action(batches[0]) if shared else None
         for i in range(self.n):
             batch = batches[0] if shared else batches[i]
@@ -183,11 +192,12 @@ def as_plain(batch: TensorDict) -> dict[str, torch.Tensor]:
 
 
 def time_rounds(impl: BareMADDPG | TorchRLMADDPG, batches: list, shared: bool, rounds: int) -> list[float]:
+    clock = time.process_time if torch.get_num_threads() == 1 else time.perf_counter
     times = []
     for _ in range(rounds):
-        start = time.perf_counter()
+        start = clock()
         impl.round(batches, shared)
-        times.append(time.perf_counter() - start)
+        times.append(clock() - start)
     return times
 
 
@@ -207,6 +217,10 @@ def measure(
         ),
         "foreach_softupdate": (
             TorchRLMADDPG(n, obs_dim, act_dim, args.width, args.max_force, args, fused, ForeachSoftUpdate),
+            batches,
+        ),
+        "batched": (
+            TorchRLMADDPG(n, obs_dim, act_dim, args.width, args.max_force, args, fused, ForeachSoftUpdate, True),
             batches,
         ),
     }
@@ -231,6 +245,9 @@ def measure(
         "softupdate_ratio": round(medians["softupdate"] / bare, 3),
         "foreach_softupdate_ms": round(medians["foreach_softupdate"], 3),
         "foreach_softupdate_ratio": round(medians["foreach_softupdate"] / bare, 3),
+        "batched_ms": round(medians["batched"], 3),
+        "batched_ratio": round(medians["batched"] / bare, 3),
+        "clock": "cpu" if threads == 1 else "wall",
         "rounds": len(times["bare_torch"]),
     }
 
@@ -240,6 +257,8 @@ def main() -> None:
     parser.add_argument("--n-agents", type=int, default=3)
     parser.add_argument("--obs-dim", type=int, default=39, help="3 robots, 5 obstacles (SPEC §2)")
     parser.add_argument("--batch", type=int, default=1024)
+    parser.add_argument("--adam", nargs="+", choices=("default", "fused"), default=["default", "fused"])
+    parser.add_argument("--sampling", nargs="+", choices=("per_agent", "shared"), default=["per_agent", "shared"])
     parser.add_argument("--width", type=int, default=64)
     parser.add_argument("--rounds", type=int, default=300, help="timed rounds per implementation")
     parser.add_argument("--block-size", type=int, default=5, help="consecutive rounds of one implementation")
@@ -256,20 +275,21 @@ def main() -> None:
     rows = []
     for threads in args.threads:
         torch.set_num_threads(threads)
-        for adam in ("default", "fused"):
-            for mode in ("per_agent", "shared"):
+        for adam in args.adam:
+            for mode in args.sampling:
                 rows.append(measure(args, n, obs_dim, act_dim, threads, mode, adam))
 
     print(
         "| threads | Adam | sampling | bare torch (ms/round) | flock_torchrl + SoftUpdate (ms) | ratio "
-        "| flock_torchrl + ForeachSoftUpdate (ms) | ratio |"
+        "| flock_torchrl + ForeachSoftUpdate (ms) | ratio | batched (ms) | ratio |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for row in rows:
         print(
             f"| {row['threads']} | {row['adam']} | {row['sampling']} | {row['bare_torch_ms']:.2f} "
             f"| {row['softupdate_ms']:.2f} | {row['softupdate_ratio']:.2f}x "
-            f"| {row['foreach_softupdate_ms']:.2f} | {row['foreach_softupdate_ratio']:.2f}x |"
+            f"| {row['foreach_softupdate_ms']:.2f} | {row['foreach_softupdate_ratio']:.2f}x "
+            f"| {row['batched_ms']:.2f} | {row['batched_ratio']:.2f}x |"
         )
     args.output.parent.mkdir(parents=True, exist_ok=True)
     config = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}

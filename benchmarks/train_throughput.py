@@ -37,6 +37,7 @@ Usage::
     python benchmarks/train_throughput.py --quick --out /tmp/t.json   # experiment=smoke, seconds
     python benchmarks/train_throughput.py env=free algorithm=maddpg --episodes 500 --stages early
     python benchmarks/train_throughput.py --profile 20          # also torch.profiler tables of 20 env steps each
+    python benchmarks/train_throughput.py algorithm.update_mode=sequential --stages early   # the per-agent loop
 """
 from __future__ import annotations
 
@@ -69,7 +70,7 @@ IMPLS = ("ours", "bare")
 PHASES = ("env", "replay_write", "replay_sample", "update", "replay_priority", "other")
 BASE_OVERRIDES = ("logger=none", "train.progress=false")
 QUICK_OVERRIDES = ("experiment=smoke",)
-GOALS = {"projected_minutes_max": 15.0, "ratio_ours_bare_max": 1.3}
+GOALS = {"projected_minutes_max": 15.0, "ratio_ours_bare_max": 1.3, "ratio_round_max": 0.6}
 
 
 class DualClockTimer(PhaseTimer):
@@ -417,7 +418,9 @@ def markdown(result: dict[str, Any]) -> str:
     lines += ["", f"Goals ({head} clock): projected paper run {g['projected_minutes']['value']:.1f} min "
               f"(≤ {g['projected_minutes']['max']:.0f}: {'met' if g['projected_minutes']['met'] else 'NOT met'}); "
               f"ours / bare {g['ratio_ours_bare']['value']:.2f}× "
-              f"(≤ {g['ratio_ours_bare']['max']}: {'met' if g['ratio_ours_bare']['met'] else 'NOT met'})."]
+              f"(≤ {g['ratio_ours_bare']['max']}: {'met' if g['ratio_ours_bare']['met'] else 'NOT met'}); "
+              f"per update round (last stage) {g['ratio_round']['value']:.2f}× "
+              f"(≤ {g['ratio_round']['max']}: {'met' if g['ratio_round']['met'] else 'NOT met'})."]
     return "\n".join(lines)
 
 
@@ -523,6 +526,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     result["goals"] = {
         "projected_minutes": _goal(projection["ours"][head]["total_min"], GOALS["projected_minutes_max"]),
         "ratio_ours_bare": _goal(result["ratio"]["projected_total"][head], GOALS["ratio_ours_bare_max"]),
+        "ratio_round": _goal(result["ratio"]["ms_per_round_last_stage"][head], GOALS["ratio_round_max"]),
     }
     print(markdown(result))
     if tables:
