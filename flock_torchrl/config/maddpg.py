@@ -40,6 +40,9 @@ class NoiseConfig:
         return self
 
 
+UPDATE_MODES = ("sequential", "batched")
+
+
 @dataclass(frozen=True)
 class MADDPGConfig:
     """Every setting of MADDPG (Lowe et al. 2017) and of PER-MADDPG (paper Algorithm 1) but the replay.
@@ -68,6 +71,10 @@ class MADDPGConfig:
     actor_regularization: float = 0.01
     sample_per_agent: bool = True  # Algorithm 1: each robot draws its own sample (and updates its priorities)
     parameter_sharing: bool = False  # the paper's future work; off
+    # (ours) "sequential" is Algorithm 1 as written (robot i samples, updates its priorities, steps, then robot i+1);
+    # "batched" steps the N robots in one stacked pass, same math, but draws all N samples before the N priority
+    # updates: ~1.2x faster per round on CPU. Sequential stays the default, the recipe of the shipped policies
+    update_mode: str = "sequential"
     noise: NoiseConfig = field(default_factory=NoiseConfig)  # (ours) the exploration noise of the collection
 
     def validate(self, prefix: str = "") -> MADDPGConfig:
@@ -93,6 +100,11 @@ class MADDPGConfig:
             raise ValueError(f"{prefix}max_grad_norm must be null or a finite number > 0, got {self.max_grad_norm!r}")
         if not (_is_number(self.actor_regularization) and self.actor_regularization >= 0):
             raise ValueError(f"{prefix}actor_regularization must be >= 0, got {self.actor_regularization!r}")
+        if self.update_mode not in UPDATE_MODES:
+            raise ValueError(f"{prefix}update_mode must be one of {list(UPDATE_MODES)}, got {self.update_mode!r}")
+        if self.update_mode == "batched" and self.parameter_sharing:
+            raise ValueError(f"{prefix}update_mode=batched does not support parameter_sharing=true; "
+                             f"set {prefix}update_mode=sequential")
         self.noise.validate(f"{prefix}noise.")
         return self
 
