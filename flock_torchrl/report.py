@@ -209,7 +209,7 @@ def evaluate_finals(
     """
     from omegaconf import OmegaConf
 
-    from flock_torchrl.evaluate import baseline_policy, evaluate, load_policy
+    from flock_torchrl.evaluation import baseline_policy, evaluate, load_policy
     from flock_torchrl.trainers.builders import make_env
     from flock_torchrl.trainers.checkpoint import CheckpointError, load_checkpoint
 

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import torch
 
-from flock_torchrl.evaluate import evaluate_baseline_for, evaluate_checkpoint, resolve_checkpoint
+from flock_torchrl.evaluation import evaluate_baseline_for, evaluate_checkpoint, resolve_checkpoint
 from flock_torchrl.metrics import QualityBar
 from flock_torchrl.trainers.checkpoint import load_checkpoint
 

@@ -26,7 +26,7 @@ from pathlib import Path
 import torch
 
 from flock_torchrl.analysis.episodes import split_label
-from flock_torchrl.evaluate import evaluate_baseline_for, evaluate_checkpoint
+from flock_torchrl.evaluation import evaluate_baseline_for, evaluate_checkpoint
 from flock_torchrl.trainers.checkpoint import load_checkpoint
 
 EPISODE_FILE = re.compile(r"episode_(\d+)\.pt$")

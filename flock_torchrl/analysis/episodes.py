@@ -9,7 +9,7 @@ from omegaconf import OmegaConf
 from tensordict.nn import TensorDictModuleBase
 
 from flock_torchrl.envs import FlockingEnv
-from flock_torchrl.evaluate import baseline_policy, load_policy, resolve_checkpoint
+from flock_torchrl.evaluation import baseline_policy, load_policy, resolve_checkpoint
 from flock_torchrl.trainers.builders import make_env
 from flock_torchrl.trainers.checkpoint import load_checkpoint
 

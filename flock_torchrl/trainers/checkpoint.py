@@ -8,6 +8,7 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 from torchrl.data import TensorDictReplayBuffer
@@ -91,6 +92,9 @@ def migrate(payload: dict[str, Any]) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------- replay buffer
+# Not ``buffer.state_dict()``: its storage is a TensorDict and a TorchRL prioritized sampler's holds C++ segment
+# trees, which ``torch.load(weights_only=True)`` refuses; not ``buffer.dumps``: it writes a directory, and a
+# checkpoint is one file replaced atomically. So the parts go in as plain tensors and numbers.
 def replay_state(buffer: TensorDictReplayBuffer) -> dict[str, Any]:
     """The buffer's filled storage, writer cursor and sampler state, as plain tensors and numbers."""
     size = len(buffer)
@@ -98,7 +102,7 @@ def replay_state(buffer: TensorDictReplayBuffer) -> dict[str, Any]:
     return {
         "size": size,
         "data": None if data is None else data.to("cpu").to_dict(),
-        "writer": {key: int(value) for key, value in buffer._writer.state_dict().items()},
+        "writer": {key: int(value) for key, value in buffer.writer.state_dict().items()},
         "sampler": sampler_state(buffer.sampler, size),
     }
 
@@ -109,38 +113,45 @@ def load_replay_state(buffer: TensorDictReplayBuffer, state: dict[str, Any]) -> 
         data = TensorDict(state["data"], batch_size=[state["size"]])
         buffer.extend(data.to(buffer.storage.device))
     load_sampler_state(buffer.sampler, state["sampler"])
-    buffer._writer.load_state_dict(state["writer"])
+    buffer.writer.load_state_dict(state["writer"])
+
+
+def _is_torchrl_prioritized(sampler: Any) -> bool:
+    """TorchRL's own prioritized sampler (our ``RankBasedSampler`` is a virtual subclass with a safe state)."""
+    return isinstance(sampler, PrioritizedSampler) and type(sampler).__module__.startswith("torchrl")
 
 
 def sampler_state(sampler: Any, size: int) -> dict[str, Any]:
-    """Weights-only-safe sampler state (TorchRL's C++ segment trees are read out as a tensor)."""
-    if isinstance(sampler, PrioritizedSampler) and type(sampler).__module__.startswith("torchrl"):
-        index = torch.arange(size)
-        tree = torch.as_tensor(sampler._sum_tree[index.numpy()]) if size else torch.zeros(0)
-        value, where = sampler._max_priority
-        return {"kind": "torchrl_prioritized", "tree": tree, "beta": float(sampler.beta),
-                "max_priority": None if value is None else float(value),
-                "max_index": None if where is None else int(where)}
-    return {"kind": type(sampler).__name__, "state": sampler.state_dict()}
+    """Weights-only-safe sampler state; a TorchRL prioritized sampler's segment trees are read out as a tensor
+    of their first ``size`` leaves (the filled part of the buffer)."""
+    if not _is_torchrl_prioritized(sampler):
+        return {"kind": type(sampler).__name__, "state": sampler.state_dict()}
+    state = sampler.state_dict()
+    tree = torch.as_tensor(state["_sum_tree"][np.arange(size)]) if size else torch.zeros(0)
+    value, where = state["_max_priority"]
+    return {"kind": "torchrl_prioritized", "tree": tree, "beta": float(state["_beta"]),
+            "max_priority": None if value is None else float(value),
+            "max_index": None if where is None else int(where)}
 
 
 def load_sampler_state(sampler: Any, state: dict[str, Any]) -> None:
-    if state["kind"] == "torchrl_prioritized":
-        size = state["tree"].numel()
-        if size:
-            index = torch.arange(size).numpy()
-            values = state["tree"].numpy()
-            sampler._sum_tree[index] = values
-            sampler._min_tree[index] = values
-        value, where = state["max_priority"], state["max_index"]
-        sampler._max_priority = (
-            None if value is None else torch.tensor(value), None if where is None else torch.tensor(where)
-        )
-        sampler.beta = state["beta"]
-        return
-    if state["kind"] != type(sampler).__name__:
+    """Puts :func:`sampler_state` back into a freshly built sampler of the same kind."""
+    if state["kind"] != ("torchrl_prioritized" if _is_torchrl_prioritized(sampler) else type(sampler).__name__):
         raise CheckpointError(f"checkpoint holds a {state['kind']} sampler state; this run uses {type(sampler).__name__}")
-    sampler.load_state_dict(state["state"])
+    if state["kind"] != "torchrl_prioritized":
+        sampler.load_state_dict(state["state"])
+        return
+    full = sampler.state_dict()  # the fresh sampler's own trees and settings, its saved leaves written in
+    size = state["tree"].numel()
+    if size:
+        index, values = np.arange(size), state["tree"].numpy()
+        full["_sum_tree"][index] = values
+        full["_min_tree"][index] = values
+    value, where = state["max_priority"], state["max_index"]
+    full["_max_priority"] = (None if value is None else torch.tensor(value),
+                             None if where is None else torch.tensor(where))
+    full["_beta"] = state["beta"]
+    sampler.load_state_dict(full)
 
 
 # --------------------------------------------------------------------------- env and tensordicts

@@ -43,7 +43,7 @@ from flock_torchrl.trainers.checkpoint import (
     tensordict_from_state,
     tensordict_state,
 )
-from flock_torchrl.trainers.logging import RunLogger
+from flock_torchrl.trainers.run_logger import RunLogger
 from flock_torchrl.trainers.timing import PhaseTimer
 
 logger = logging.getLogger(__name__)
@@ -296,6 +296,8 @@ class MADDPGTrainer:
         if payload["beta"] is not None:
             self.buffer.sampler.beta = payload["beta"]
             if self.beta_scheduler is not None:
+                # Only the step count: LinearScheduler has no public setter for it, and its load_state_dict would
+                # bring back the saved run's num_steps, which a resume with more train.episodes re-targets.
                 self.beta_scheduler._step_cnt = self.counters.update_rounds
         self._load_loop_state(payload)
 

@@ -7,7 +7,7 @@ import shutil
 import pytest
 
 from flock_torchrl.analysis import checkpoint_curves
-from flock_torchrl.evaluate import resolve_checkpoint
+from flock_torchrl.evaluation import resolve_checkpoint
 
 
 def _fake_run(root, name, files):
@@ -18,7 +18,7 @@ def _fake_run(root, name, files):
 
 
 def test_curves_follow_the_checkpoints_and_group_by_label(tmp_path):
-    from flock_torchrl.evaluate import evaluate_checkpoint
+    from flock_torchrl.evaluation import evaluate_checkpoint
 
     a = _fake_run(tmp_path, "a", [(2000, "pretrained:static_maddpg"), (3000, "pretrained:static_maddpg"),
                                   (4000, "pretrained:static_per_maddpg")])

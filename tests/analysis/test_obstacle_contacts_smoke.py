@@ -9,7 +9,7 @@ from flock_torchrl.analysis import obstacle_contacts
 
 
 def test_contact_splits_add_up_to_ccbro(tmp_path):
-    from flock_torchrl.evaluate import evaluate_checkpoint
+    from flock_torchrl.evaluation import evaluate_checkpoint
 
     out = tmp_path / "contacts.json"
     assert obstacle_contacts.main(["shipped=pretrained:dynamic_per_maddpg", "--episodes", "32", "--seed", "5",

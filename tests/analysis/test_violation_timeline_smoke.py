@@ -9,7 +9,7 @@ from flock_torchrl.analysis import violation_timeline
 
 
 def test_timeline_curves_sum_to_the_episode_metrics(tmp_path):
-    from flock_torchrl.evaluate import evaluate_checkpoint
+    from flock_torchrl.evaluation import evaluate_checkpoint
 
     out = tmp_path / "violations.png"
     assert violation_timeline.main(["shipped=pretrained:static_per_maddpg", "--episodes", "16", "--seed", "5",

@@ -176,7 +176,7 @@ def test_export_ships_the_candidate_with_the_best_validation_return(tmp_path):
     run_cli("flock_torchrl.train", *SMOKE, "env=free", "logger=none", "train.eval_every=20", f"hydra.run.dir={run_dir}")
     candidates = [run_dir / "checkpoints" / name for name in ("episode_0000040.pt", "last.pt")]
     shipped = tmp_path / "free_per_maddpg.pt"
-    proc = run_cli("flock_torchrl.trainers.export", *map(str, candidates), str(shipped), "--episodes", "8")
+    proc = run_cli("flock_torchrl.export", *map(str, candidates), str(shipped), "--episodes", "8")
     rows = [line.split() for line in proc.stdout.splitlines() if line.startswith(("*", " "))]
     scores = {row[-1]: (float(row[-2]), row[0] == "*") for row in rows}
     assert len(scores) == 2 and sum(chosen for _, chosen in scores.values()) == 1
@@ -189,15 +189,15 @@ def test_export_ships_the_candidate_with_the_best_validation_return(tmp_path):
                   "eval.gif=false", f"eval.output_dir={tmp_path / 'eval'}")
     assert json.loads(out.stdout.strip().splitlines()[-1])["episodes"] == 8
     # a run directory offers only its best.pt, or with --every-checkpoint all that it kept
-    proc = run_cli("flock_torchrl.trainers.export", str(run_dir), str(run_dir), "--every-checkpoint", str(shipped),
+    proc = run_cli("flock_torchrl.export", str(run_dir), str(run_dir), "--every-checkpoint", str(shipped),
                    "--episodes", "8")
     offered = {line.split()[-1] for line in proc.stdout.splitlines() if line.startswith(("*", " "))}
     assert offered == {str(p) for p in (run_dir / "checkpoints").glob("*.pt")} and len(offered) >= 3
-    proc = run_cli("flock_torchrl.trainers.export", str(run_dir), str(shipped))
+    proc = run_cli("flock_torchrl.export", str(run_dir), str(shipped))
     assert f"from {run_dir / 'checkpoints' / 'best.pt'}" in proc.stdout
     # --select bar: most quality-bar criteria met on the validation episodes first, then the smallest shortfall,
     # then the largest margin, then the return
-    proc = run_cli("flock_torchrl.trainers.export", str(run_dir), "--every-checkpoint", "--select", "bar",
+    proc = run_cli("flock_torchrl.export", str(run_dir), "--every-checkpoint", "--select", "bar",
                    str(shipped), "--episodes", "8")
     rows = [line.split() for line in proc.stdout.splitlines() if line.startswith(("*", " "))]
     scores = {row[-1]: (int(row[-5].split("/")[0]), -float(row[-4]), float(row[-3]), float(row[-2])) for row in rows}

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from flock_torchrl.envs import FlockingEnv
-from flock_torchrl.evaluate import load_policy, resolve_checkpoint
+from flock_torchrl.evaluation import load_policy, resolve_checkpoint
 from flock_torchrl.trainers.checkpoint import VERSION, CheckpointError, load_checkpoint, migrate, save_checkpoint
 
 

@@ -5,7 +5,8 @@ import json
 import pytest
 from omegaconf import OmegaConf
 
-from flock_torchrl.evaluate import eval_env_config, evaluate_checkpoint, resolve_checkpoint, run
+from flock_torchrl.evaluate import eval_env_config, run
+from flock_torchrl.evaluation import evaluate_checkpoint, resolve_checkpoint
 from flock_torchrl.trainers.builders import flocking_config
 from flock_torchrl.trainers.checkpoint import CheckpointError, load_checkpoint
 

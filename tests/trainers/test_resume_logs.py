@@ -1,7 +1,7 @@
 """A resumed run's logs: what the interrupted process logged after its checkpoint's step is not read twice."""
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from flock_torchrl.trainers.logging import RunLogger
+from flock_torchrl.trainers.run_logger import RunLogger
 
 CHECKPOINT_STEP = 40  # the checkpoint is written right after the scalars of this step
 

@@ -1,17 +1,23 @@
-"""Ship a trained policy: strip a checkpoint down to its networks and the config they were trained with.
+"""``flock-export``: ship a trained policy, a checkpoint cut down to its networks and training config.
 
 Usage::
 
-    python -m flock_torchrl.trainers.export RUN/checkpoints/last.pt flock_torchrl/pretrained/static_per_maddpg.pt
+    flock-export RUN/checkpoints/last.pt flock_torchrl/pretrained/static_per_maddpg.pt \\
+        --command "flock-train algorithm=per_maddpg env=static seed=3"
     # several candidates (checkpoints, or run directories: their best.pt, else last.pt; with
     # --every-checkpoint all that they kept): the one with the highest mean return on validation episodes
     # is shipped; with --select bar, the one that meets the most quality-bar criteria there, then the one
     # closest to the criteria it misses, then the one furthest from every threshold, then by return
-    python -m flock_torchrl.trainers.export runs/sweep/per_maddpg_static_seed* \\
+    flock-export runs/sweep/per_maddpg_static_seed* \\
         flock_torchrl/pretrained/static_per_maddpg.pt --episodes 300 --seed 2024
 
-The result loads with ``flock-eval checkpoint=pretrained:static_per_maddpg``. Pick a validation ``--seed`` that
-differs from the evaluation seed (``eval.seed``, 123) so that the shipped policy is not chosen on its test set.
+``python -m flock_torchrl.export`` is the same command. The result loads with
+``flock-eval checkpoint=pretrained:static_per_maddpg``. Pick a validation ``--seed`` that differs from the
+evaluation seed (``eval.seed``, 123) so that the shipped policy is not chosen on its test set.
+
+Next to the weights goes a readable YAML of the training config. Its header names the episodes trained and, as a
+``# command:`` line, the ``flock-train`` command that reproduces the training: ``--command``, else the
+``# command:`` line of the YAML next to the chosen checkpoint (re-exporting a shipped policy keeps it), else none.
 """
 from __future__ import annotations
 
@@ -21,21 +27,57 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from flock_torchrl.trainers.checkpoint import load_checkpoint, save_checkpoint
+from flock_torchrl.trainers.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
 logger = logging.getLogger(__name__)
 KEPT = ("config", "counters", "loss")
 SELECTIONS = ("return", "bar")
+COMMAND_PREFIX = "# command: "
 
 
-def export_policy(source: str | Path, destination: str | Path) -> Path:
-    """Writes the networks (actors, critics, targets), counters and config of ``source`` to ``destination``."""
+def recorded_command(checkpoint: str | Path) -> str | None:
+    """The command of the ``# command:`` line in the YAML next to ``checkpoint``, or ``None`` without one.
+
+    Examples:
+        >>> from flock_torchrl.evaluation import resolve_checkpoint
+        >>> recorded_command(resolve_checkpoint("pretrained:free_per_maddpg"))
+        'flock-train algorithm=per_maddpg env=free seed=1 train.episodes=20000'
+        >>> recorded_command("runs/nowhere/checkpoints/last.pt") is None
+        True
+    """
+    path = Path(checkpoint).with_suffix(".yaml")
+    if not path.is_file():
+        return None
+    for line in path.read_text().splitlines():
+        if line.startswith(COMMAND_PREFIX):
+            return line[len(COMMAND_PREFIX):].strip()
+    return None
+
+
+def export_policy(source: str | Path, destination: str | Path, command: str | None = None) -> Path:
+    """Writes the networks (actors, critics, targets), counters and config of ``source`` to ``destination``.
+
+    The YAML written next to ``destination`` holds the training config under a header: the episodes trained and
+    ``# command: <command>`` (default: :func:`recorded_command` of ``source``; no line when neither has one).
+
+    Examples:
+        >>> import tempfile
+        >>> from flock_torchrl.evaluation import resolve_checkpoint
+        >>> with tempfile.TemporaryDirectory() as d:
+        ...     path = export_policy(resolve_checkpoint("pretrained:free_per_maddpg"), Path(d) / "free.pt")
+        ...     path.with_suffix(".yaml").read_text().splitlines()[1]
+        '# command: flock-train algorithm=per_maddpg env=free seed=1 train.episodes=20000'
+    """
+    command = recorded_command(source) if command is None else command
+    if command is not None and "\n" in command:
+        raise ValueError(f"the command must be one line, got {command!r}")
     payload = load_checkpoint(source)
     slim = {key: payload[key] for key in KEPT}
     slim.update(optimizers=None, noise=None, beta=None, rng=None, replay=None)
     path = save_checkpoint(slim, destination)
-    # A readable copy of the training config next to the weights.
     header = f"# training config of {path.name}; trained for {payload['counters']['episodes']} episodes\n"
+    if command is not None:
+        header += f"{COMMAND_PREFIX}{command}\n"
     path.with_suffix(".yaml").write_text(header + OmegaConf.to_yaml(OmegaConf.create(payload["config"])))
     return path
 
@@ -72,7 +114,7 @@ def select_policy(
     candidates that meet them all, the one furthest from every threshold. The return only breaks a tie after
     that: candidates trained with different rewards have returns in different units.
     """
-    from flock_torchrl.evaluate import evaluate_baseline_for, evaluate_checkpoint
+    from flock_torchrl.evaluation import evaluate_baseline_for, evaluate_checkpoint
     from flock_torchrl.metrics import QualityBar
 
     if select not in SELECTIONS:
@@ -105,6 +147,9 @@ def main(argv: list[str] | None = None) -> None:
                         help="return: highest validation return; bar: most quality-bar criteria met on the "
                              "validation episodes, then the smallest shortfall on the others, then the largest "
                              "margin to the thresholds, then the return")
+    parser.add_argument("--command", default=None,
+                        help="the flock-train command that reproduces the training, for the YAML's '# command:' "
+                             "line (default: the one in the YAML next to the chosen checkpoint, if any)")
     args = parser.parse_intermixed_args(argv)  # flags may sit between the sources and the destination
     candidates = [p for source in args.sources for p in candidate_checkpoints(source, args.every_checkpoint)]
     if len(candidates) == 1:
@@ -114,7 +159,10 @@ def main(argv: list[str] | None = None) -> None:
         for path, (met, negative_shortfall, margin, value) in scores.items():
             criteria = f"{met}/4 {-negative_shortfall:7.3f} {margin:7.3f} " if args.select == "bar" else ""
             print(f"{'*' if path == chosen else ' '} {criteria}{value:9.2f}  {path}")
-    path = export_policy(chosen, args.destination)
+    try:
+        path = export_policy(chosen, args.destination, args.command)
+    except (ValueError, CheckpointError) as error:
+        parser.error(str(error))
     print(f"wrote {path} from {chosen} ({path.stat().st_size / 1024:.0f} KiB)")
 
 

@@ -8,9 +8,10 @@ from typing import Any, Mapping
 
 from matplotlib.figure import Figure
 from omegaconf import DictConfig, OmegaConf
-from torchrl.record.loggers import CSVLogger, TensorboardLogger
+from torchrl.record.loggers import TensorboardLogger, get_logger
 
 logger = logging.getLogger(__name__)
+BACKENDS = ("tensorboard", "csv", "none")
 
 
 class RunLogger:
@@ -38,6 +39,8 @@ class RunLogger:
     """
 
     def __init__(self, backend: str, run_dir: str | Path, resume_step: int | None = None) -> None:
+        if backend not in BACKENDS:
+            raise ValueError(f"logger backend {backend!r} is not one of {list(BACKENDS)}")
         self.backend = backend
         self.run_dir = Path(run_dir)
         self.figure_dir = self.run_dir / "figures"
@@ -46,13 +49,11 @@ class RunLogger:
         purge_step = None if resume_step is None else resume_step + 1
         if purge_step is not None:
             self._drop_logged_after(purge_step, backend)
-        if backend == "tensorboard":
+        if backend == "tensorboard":  # get_logger's TensorBoard writer has no purge_step, which a resume needs
             self._logger = PurgingTensorboardLogger(exp_name="tensorboard", log_dir=str(self.run_dir),
                                                      purge_step=purge_step)
-        elif backend == "csv":
-            self._logger = CSVLogger(exp_name="csv", log_dir=str(self.run_dir))
-        elif backend != "none":
-            raise ValueError(f"logger backend {backend!r} is not one of ['tensorboard', 'csv', 'none']")
+        else:  # "csv", or None for "none"
+            self._logger = get_logger("" if backend == "none" else backend, str(self.run_dir), backend)
 
     def _drop_logged_after(self, purge_step: int, backend: str) -> None:
         """Drops the CSV rows at ``purge_step`` or later; marks TensorBoard's for purging when the run switched
