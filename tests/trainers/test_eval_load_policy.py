@@ -52,3 +52,11 @@ def test_a_v1_policy_loads_into_an_index_env_only():
 def test_without_obstacles_the_order_does_not_matter():
     payload = load_checkpoint(resolve_checkpoint("pretrained:free_maddpg"))
     assert load_policy(payload, FlockingEnv(num_envs=1, scenario="free", seed=0, obstacle_order="nearest"))
+
+
+def test_a_baseline_outside_the_known_ones_is_refused_naming_it():
+    from flock_torchrl.evaluation import baseline_policy
+
+    env = FlockingEnv(num_envs=1, scenario="free", seed=0)
+    with pytest.raises(ValueError, match=r"baseline policy must be one of \('olfati_saber', 'random'\), got 'greedy'"):
+        baseline_policy("greedy", env, seed=0)
