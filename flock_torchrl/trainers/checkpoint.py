@@ -136,7 +136,8 @@ def sampler_state(sampler: Any, size: int) -> dict[str, Any]:
 
 def load_sampler_state(sampler: Any, state: dict[str, Any]) -> None:
     """Puts :func:`sampler_state` back into a freshly built sampler of the same kind."""
-    if state["kind"] != ("torchrl_prioritized" if _is_torchrl_prioritized(sampler) else type(sampler).__name__):
+    kind = "torchrl_prioritized" if _is_torchrl_prioritized(sampler) else type(sampler).__name__
+    if state["kind"] != kind:
         raise CheckpointError(f"checkpoint holds a {state['kind']} sampler state; this run uses {type(sampler).__name__}")
     if state["kind"] != "torchrl_prioritized":
         sampler.load_state_dict(state["state"])
