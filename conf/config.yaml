@@ -1,6 +1,6 @@
 # flock_torchrl: the composed config of flock-train and flock-eval.
 # Groups mirror the package: env/ -> flock_torchrl.envs, algorithm/ + model/ -> modules & objectives,
-# replay/ -> flock_torchrl.replay, logger/ -> trainers.logging. `base_config` is the typed schema
+# replay/ -> flock_torchrl.replay, logger/ -> trainers.run_logger. `base_config` is the typed schema
 # (flock_torchrl/config/schema.py, derived from the dataclasses that hold the env and algorithm defaults):
 # an unknown key or a wrong type fails at compose time.
 defaults:
