@@ -118,6 +118,7 @@ def total_update_rounds(cfg: DictConfig) -> int:
 
 def lr_scale(cfg: DictConfig, update_rounds: int) -> float:
     """Linear decay of the learning rates from 1 to ``algorithm.lr_final_fraction`` over the run's update rounds."""
+    # Not torch's LinearLR: a resume may add train.episodes, and LinearLR fixes its total_iters when it is built.
     progress = min(1.0, update_rounds / total_update_rounds(cfg))
     return 1.0 - (1.0 - cfg.algorithm.lr_final_fraction) * progress
 
