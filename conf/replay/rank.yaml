@@ -1,4 +1,4 @@
-# Rank-based prioritized replay (paper §IV.A.2, eq. 8-11; SPEC §5).
+# Rank-based prioritized replay (paper §IV.A.2, eq. 8-11).
 name: rank
 capacity: 1000000
 prioritized: true
@@ -11,5 +11,7 @@ sampler:
   eps: 1.0e-6
   reduction: max           # td_error is [K, N]; only critic i's column is used in per-agent sampling
   normalize_by: batch      # IS weights / max over the batch (paper); "global": / the weight of the lowest rank
-  rerank_every: 100        # (ours) the ranking may lag <= 100 priority updates; 1 = exact (~3x the cost, docs/replay.md)
-  exact: false
+  # The training config's choice, not the sampler's default (1 = exact): the shipped policies were trained
+  # with it. Priority updates reach the ranking every 100 update_priority calls (~33 rounds of 3 robots), so an
+  # updated slot keeps its old rank for up to 99 calls; it makes the replay cost ~0.5x of exact (docs/replay.md).
+  rerank_every: 100

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import math
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -63,10 +64,16 @@ class RankBasedSampler(Sampler):
     :class:`~torchrl.data.PrioritizedSampler`.
 
     New transitions (``mark_update``, called by every TorchRL writer) enter with the largest raw
-    priority seen so far and are ranked at once. Priority updates are folded into the sort order
-    every ``rerank_every`` calls of :meth:`update_priority` (lagged mode, the default), or on every
-    call (``exact=True`` or ``rerank_every=1``). Both modes update an incremental index (see
+    priority seen so far and are ranked at once. By default (``rerank_every=1``) every
+    :meth:`update_priority` call is ranked at once, so the next sample follows it, as with
+    TorchRL's ``PrioritizedSampler``. ``rerank_every=N`` (N > 1) is the lagged mode: updates of
+    already ranked slots are folded into the sort order every N calls, which is cheaper and lets a
+    slot keep its old rank for up to N - 1 later calls. Both modes update an incremental index (see
     :class:`~flock_torchrl.replay.rank_index.RankIndex`) instead of re-sorting all S priorities.
+
+    :meth:`sample_per_agent` draws N batches (one per agent) from the same ranking in one call;
+    :meth:`update_priority` takes their ``[N, K]`` indices and priorities in one call, applied in
+    agent order (a later agent's value of a slot wins).
 
     The class is registered as a virtual subclass of :class:`~torchrl.data.PrioritizedSampler`
     (it implements that interface: ``update_priority``, ``mark_update``, ``default_priority``,
@@ -87,10 +94,8 @@ class RankBasedSampler(Sampler):
             ``"mean"``, ``"median"`` or ``"sum"``. Defaults to ``"max"``.
         normalize_by (str, optional): ``"batch"`` or ``"global"`` (see above). Defaults to
             ``"batch"``.
-        rerank_every (int, optional): how many :meth:`update_priority` calls the sort order may lag
-            behind the priorities. Defaults to 100.
-        exact (bool, optional): re-rank on every update (same as ``rerank_every=1``).
-            Defaults to ``False``.
+        rerank_every (int, optional): every how many :meth:`update_priority` calls the updates
+            are folded into the sort order; 1 (exact) ranks every update at once. Defaults to 1.
         merge_threshold (int, optional): how many unmerged insertions plus removals the rank
             index keeps before an O(S) merge. Defaults to ``None``: ``32 * sqrt(max_capacity)``
             (about ``sqrt(S * 1024)``, which balances the two costs for batches of 1024), at
@@ -101,6 +106,9 @@ class RankBasedSampler(Sampler):
         device (torch.device or str, optional): where the sampler keeps its tensors. Defaults to
             ``None``: the device of the storage once known, else the device of the first index
             written, else CPU.
+        exact (bool, optional): deprecated, kept so that configs saved with it still load:
+            ``True`` is ``rerank_every=1`` (the default), ``False`` leaves ``rerank_every`` as
+            given. Defaults to ``None``.
 
     Examples:
         >>> import torch
@@ -129,11 +137,11 @@ class RankBasedSampler(Sampler):
         eps: float = 1e-6,
         reduction: str = "max",
         normalize_by: str = "batch",
-        rerank_every: int = 100,
-        exact: bool = False,
+        rerank_every: int = 1,
         merge_threshold: int | None = None,
         dtype: torch.dtype = torch.float32,
         device: torch.device | str | None = None,
+        exact: bool | None = None,
     ) -> None:
         self._max_capacity = self._check_capacity(max_capacity)
         self._alpha = self._check_alpha(alpha)
@@ -195,12 +203,17 @@ class RankBasedSampler(Sampler):
         return eps
 
     @staticmethod
-    def _check_rerank_every(rerank_every: int, exact: bool) -> int:
+    def _check_rerank_every(rerank_every: int, exact: bool | None) -> int:
         if isinstance(rerank_every, bool) or not isinstance(rerank_every, int):
             raise TypeError(f"rerank_every must be an int, got rerank_every={rerank_every!r}")
         if rerank_every < 1:
             raise ValueError(f"rerank_every must be >= 1, got rerank_every={rerank_every}")
-        return 1 if exact else rerank_every
+        if exact is not None:
+            warnings.warn("RankBasedSampler(exact=...) is deprecated: rerank_every alone sets the mode "
+                          "(1 = exact, the default)", DeprecationWarning, stacklevel=3)
+            if exact and rerank_every != 1:
+                raise ValueError(f"exact=True contradicts rerank_every={rerank_every}; pass rerank_every=1")
+        return rerank_every
 
     # ------------------------------------------------------------------ state
     def _init_state(self) -> None:
@@ -319,6 +332,51 @@ class RankBasedSampler(Sampler):
         Returns:
             ``(index, {"priority_weight": weight})``, like :class:`~torchrl.data.PrioritizedSampler`.
         """
+        slots, weight = self._draw(storage, batch_size, 1)
+        if getattr(storage, "ndim", 1) > 1:
+            return torch.unravel_index(slots[0], storage.shape), {"priority_weight": weight[0]}
+        return slots[0], {"priority_weight": weight[0]}
+
+    @torch.no_grad()
+    def sample_per_agent(self, storage: Storage, batch_size: int, n_agents: int) -> tuple[torch.Tensor, dict]:
+        """Draws ``n_agents`` independent batches from the current ranking in one call.
+
+        Row ``i`` is exactly what the ``i``-th of ``n_agents`` consecutive :meth:`sample` calls
+        would return with no update in between (same generator state): every batch comes from the
+        priorities as they are before this round's updates. Pass the ``[n_agents, batch_size]``
+        indices and priorities back to :meth:`update_priority` in one call.
+
+        Args:
+            storage (Storage): the storage to sample from.
+            batch_size (int): the size K of each batch.
+            n_agents (int): the number N of batches.
+
+        Returns:
+            ``(index, {"priority_weight": weight})`` with ``index`` and ``weight`` of shape
+            ``[N, K]`` (for a multi-dimensional storage, ``index`` is a tuple of ``[N, K]``
+            coordinates); each row's weights are normalized on their own.
+
+        Examples:
+            >>> from tensordict import TensorDict
+            >>> from torchrl.data import LazyTensorStorage
+            >>> storage = LazyTensorStorage(100)
+            >>> storage.set(torch.arange(100), TensorDict({"x": torch.zeros(100)}, [100]))
+            >>> sampler = RankBasedSampler(100)
+            >>> sampler.mark_update(torch.arange(100))
+            >>> index, info = sampler.sample_per_agent(storage, 32, 3)
+            >>> index.shape, info["priority_weight"].shape
+            (torch.Size([3, 32]), torch.Size([3, 32]))
+            >>> sampler.update_priority(index, torch.rand(3, 32))  # agent 0's, then 1's, then 2's
+        """
+        if isinstance(n_agents, bool) or not isinstance(n_agents, int) or n_agents < 1:
+            raise ValueError(f"n_agents must be a positive int, got n_agents={n_agents!r}")
+        slots, weight = self._draw(storage, batch_size, n_agents)
+        if getattr(storage, "ndim", 1) > 1:
+            return torch.unravel_index(slots, storage.shape), {"priority_weight": weight}
+        return slots, {"priority_weight": weight}
+
+    def _draw(self, storage: Storage, batch_size: int, n_batches: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """``n_batches`` rows of ``batch_size`` flat slots and their weights, from one ranking."""
         self._follow(storage)
         if len(storage) == 0:
             raise RuntimeError(_EMPTY_STORAGE_ERROR)
@@ -326,15 +384,19 @@ class RankBasedSampler(Sampler):
             logger.debug("no ranked slot: ranking the %d stored items at default priority", len(storage))
             self.mark_update(torch.arange(len(storage), device=self._device))
         ops, size = self._ops, len(self._index)
-        ranks, order = self._law.draw(size, batch_size, generator=self._rng)
-        # Sorted queries make the index's binary searches cache-friendly; shuffle afterwards.
+        draws = [self._law.draw(size, batch_size, generator=self._rng) for _ in range(n_batches)]
+        ranks = ops.concat([rank for rank, _ in draws])
+        # Ascending ranks per batch keep the index's binary searches cache-friendly; each batch is
+        # shuffled afterwards. Remembering the base positions speeds up the update that follows.
         keys = self._index.lookup(size - 1 - ranks, remember=self.exact)
-        slots = ops.tensor(keys[order] & SLOT_MASK)
-        weight = self._law.weights(ranks, size, self._beta, self.normalize_by, ranks_sorted=True)
-        weight = ops.tensor(ops.as_dtype(weight[order], self.dtype))
-        if getattr(storage, "ndim", 1) > 1:
-            slots = torch.unravel_index(slots, storage.shape)
-        return slots, {"priority_weight": weight}
+        slots, weights = [], []
+        for row, (rank, order) in enumerate(draws):
+            row_keys = keys[row * batch_size : (row + 1) * batch_size]
+            slots.append(row_keys[order] & SLOT_MASK)
+            weight = self._law.weights(rank, size, self._beta, self.normalize_by, ranks_sorted=True)
+            weights.append(ops.as_dtype(weight[order], self.dtype))
+        shape = (n_batches, batch_size)
+        return ops.tensor(ops.concat(slots)).reshape(shape), ops.tensor(ops.concat(weights)).reshape(shape)
 
     def probabilities(self) -> torch.Tensor:
         """``P`` of every slot under the current ranking (0 for unranked slots), float64."""
@@ -350,20 +412,16 @@ class RankBasedSampler(Sampler):
         return key_slots(self._index.keys()).flip(0)
 
     # ------------------------------------------------------------------ priorities
-    def _flat_index(self, index: Any, storage: Storage | None) -> torch.Tensor:
+    def _flat_index(self, index: Any, storage: Storage | None) -> tuple[torch.Tensor, tuple[int, ...]]:
+        """Flat slots in row-major (agent) order, and the shape of the batch of indices."""
         if isinstance(index, tuple):
             index = torch.stack([torch.as_tensor(i) for i in index], -1)
         index = torch.as_tensor(index, device=self._device)
         if index.dtype.is_floating_point or index.dtype == torch.bool:
             raise TypeError(f"index must hold integers, got dtype {index.dtype}")
         index = index.to(torch.int64)
-        if index.ndim > 1:
-            shape = getattr(storage, "shape", None)
-            if storage is None or getattr(storage, "ndim", 1) <= 1 or shape is None:
-                raise ValueError(
-                    f"a multi-dimensional index (shape {tuple(index.shape)}) needs a storage with "
-                    "ndim > 1 passed as storage="
-                )
+        shape = getattr(storage, "shape", None) if storage is not None else None
+        if index.ndim > 1 and getattr(storage, "ndim", 1) > 1 and shape is not None:
             if index.shape[-1] != len(shape):
                 raise ValueError(
                     f"index of shape {tuple(index.shape)} does not match storage shape {tuple(shape)}"
@@ -373,17 +431,21 @@ class RankBasedSampler(Sampler):
             )
             skipped = (index == _SKIPPED_INDEX).any(-1)
             index = torch.where(skipped, _SKIPPED_INDEX, (index * strides).sum(-1))
-        return index.reshape(-1)
+        # A [N, K] index on a flat storage is N batches (one per agent), applied in row order.
+        return index.reshape(-1), tuple(index.shape)
 
-    def _flat_priority(self, priority: Any, count: int) -> torch.Tensor:
+    def _flat_priority(self, priority: Any, batch_shape: tuple[int, ...]) -> torch.Tensor:
+        """One priority per flat index: a scalar, one per index, or ``[*batch_shape, ...]`` reduced."""
         priority = torch.as_tensor(priority, device=self._device).detach()
         if priority.dtype == torch.bool or priority.is_complex():
             raise TypeError(f"priority must hold real numbers, got dtype {priority.dtype}")
+        count = math.prod(batch_shape)
         if priority.numel() == 1:
             return priority.reshape(1).expand(count)
         if priority.numel() == count:
             return priority.reshape(count)
-        if priority.ndim and priority.shape[0] == count and priority.numel() % count == 0:
+        leading = tuple(priority.shape[: len(batch_shape)])
+        if count and leading in (batch_shape, (count,)) and priority.numel() % count == 0:
             per_item = priority.reshape(count, -1)
             if not per_item.dtype.is_floating_point:
                 per_item = per_item.to(torch.float64)
@@ -416,13 +478,9 @@ class RankBasedSampler(Sampler):
         return index, priority
 
     def _write(self, index: torch.Tensor, priority: torch.Tensor) -> None:
-        """Stores ``|priority| + eps``; with repeated indices one of the values is kept."""
+        """Stores ``|priority| + eps`` at the distinct slots ``index``."""
         self._allocate()
-        raw = priority.abs()
-        peak = raw.max().item()
-        if self._max_priority is None or peak > self._max_priority:
-            self._max_priority = float(peak)
-        self._priority[index] = raw.to(self.dtype).add_(self._eps)
+        self._priority[index] = priority.abs().to(self.dtype).add_(self._eps)
 
     def _rank(self, slots: Any) -> None:
         """Moves unique ``slots`` (an array of :func:`array_ops`) to the ranks of their priorities."""
@@ -472,9 +530,13 @@ class RankBasedSampler(Sampler):
         Args:
             index (int or torch.Tensor): storage indices; ``-1`` entries are skipped (TorchRL's
                 ``MaxValueWriter`` convention). With a multi-dimensional storage, ``[B, ndim]``
-                indices are accepted together with ``storage``.
-            priority (float or torch.Tensor): a scalar, one value per index, or ``[B, ...]``
-                values reduced per index with :attr:`reduction` (e.g. per-agent td-errors).
+                indices are accepted together with ``storage``. An ``[N, K]`` index on a flat
+                storage is N batches (e.g. from :meth:`sample_per_agent`), applied in row order:
+                the same priorities, maximum and ranking as N consecutive calls, one per row (a
+                slot given several times keeps its last value). In lagged mode the call counts
+                as one update towards ``rerank_every``.
+            priority (float or torch.Tensor): a scalar, one value per index, or ``[*index.shape,
+                ...]`` values reduced per index with :attr:`reduction` (e.g. per-agent td-errors).
 
         Keyword Args:
             storage (Storage, optional): the storage, to map multi-dimensional indices.
@@ -491,16 +553,21 @@ class RankBasedSampler(Sampler):
 
     def _update(self, index: Any, priority: Any, storage: Storage | None, immediate: bool) -> None:
         self._follow(storage, index)
-        index = self._flat_index(index, storage)
-        index, priority = self._validated(index, self._flat_priority(priority, index.numel()))
+        index, batch_shape = self._flat_index(index, storage)
+        index, priority = self._validated(index, self._flat_priority(priority, batch_shape))
         if not index.numel():
             return
-        self._write(index, priority)
+        # A slot given several times keeps its last value, as consecutive updates would.
+        peak = priority.abs().max().item()  # over every value given, as consecutive calls would see
+        if self._max_priority is None or peak > self._max_priority:
+            self._max_priority = float(peak)
+        slots, last = self._ops.unique_last(self._ops.array(index))
+        index = self._ops.tensor(slots)
+        self._write(index, priority[self._ops.tensor(last)])
         if immediate or self._rerank_every == 1:
-            self._rank(self._unique_slots(index))
+            self._rank(slots)
             return
         if not self._all_ranked(index):  # a slot entering the buffer is ranked at once in every mode
-            slots = self._unique_slots(index)
             self._rank(slots[self._ops.view(self._slot_key)[slots] == _UNRANKED])
         self._pending.append(index)
         self._updates_since_rerank += 1
@@ -571,6 +638,8 @@ class RankBasedSampler(Sampler):
         pending = state_dict["pending"].to(self._device, torch.int64)
         self._pending = [pending] if pending.numel() else []
         self._updates_since_rerank = int(state_dict["updates_since_rerank"])
+        if self._pending and (self.exact or self._updates_since_rerank >= self._rerank_every):
+            self._rerank()  # e.g. a lagged sampler's state loaded into an exact one
 
     def dumps(self, path: str | Path) -> None:
         """Saves :meth:`state_dict` under the directory ``path`` (used by ``rb.dumps``)."""

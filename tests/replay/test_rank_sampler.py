@@ -94,7 +94,7 @@ def test_rank_frequencies_match_the_law_chi_square() -> None:
     """Slots with distinct priorities: how often each rank is drawn over 102 400 samples."""
     size = 50
     priorities = torch.randperm(size).double() + 1.0  # slot -> priority, all distinct
-    rb = _filled(size, size, priorities, exact=True)
+    rb = _filled(size, size, priorities)
     rank_of_slot = torch.empty(size, dtype=torch.long)
     rank_of_slot[priorities.argsort(descending=True)] = torch.arange(size)
     counts = torch.zeros(size)
@@ -163,7 +163,7 @@ def test_new_transition_enters_at_the_top() -> None:
 
 @pytest.mark.parametrize("exact", [True, False])
 def test_update_priority_moves_an_index_to_rank_one(exact: bool) -> None:
-    rb = _filled(500, 300, torch.rand(300), exact=exact, rerank_every=3)
+    rb = _filled(500, 300, torch.rand(300), rerank_every=1 if exact else 3)
     for _ in range(1 if exact else 3):
         rb.update_priority(torch.tensor([17]), torch.tensor([50.0]))
     assert rb.sampler.ranks()[0].item() == 17
@@ -173,7 +173,7 @@ def test_update_priority_moves_an_index_to_rank_one(exact: bool) -> None:
 
 @pytest.mark.parametrize("exact", [True, False])
 def test_update_tensordict_priority_moves_an_index_to_rank_one(exact: bool) -> None:
-    rb = _filled(500, 300, torch.rand(300), exact=exact, rerank_every=2)
+    rb = _filled(500, 300, torch.rand(300), rerank_every=1 if exact else 2)
     batch = rb.sample(64)
     target = batch["index"][5].item()
     td_error = torch.rand(64, 3, 1) * 0.1  # one td-error per agent, reduced with max
@@ -187,7 +187,7 @@ def test_update_tensordict_priority_moves_an_index_to_rank_one(exact: bool) -> N
 
 def test_update_tensordict_priority_is_not_a_no_op_in_torchrl() -> None:
     """TorchRL returns early unless the sampler is a PrioritizedSampler: ours must pass that gate."""
-    rb = _filled(100, 100, torch.ones(100), exact=True)
+    rb = _filled(100, 100, torch.ones(100))
     batch = rb.sample(10)
     batch["td_error"] = torch.full((10,), 7.0)
     rb.update_tensordict_priority(batch)
@@ -206,7 +206,7 @@ def test_multi_dimensional_priorities_are_reduced(reduction: str, expected: floa
 
 
 def test_td_error_per_agent_through_the_buffer_uses_the_reduction() -> None:
-    rb = _buffer(50, reduction="mean", exact=True, eps=0.0)
+    rb = _buffer(50, reduction="mean", eps=0.0)
     data = _transitions(4)
     data["td_error"] = torch.tensor([[1.0, 2.0, 6.0]] * 4).unsqueeze(-1)  # [B, 3, 1]
     rb.extend(data)  # extend reads the priority key, like TorchRL's prioritized buffers
@@ -242,7 +242,7 @@ def test_lagged_mode_becomes_exact_after_rerank_every_updates() -> None:
 
 
 def test_exact_mode_ranks_match_a_full_sort_after_every_update() -> None:
-    rb = _filled(2000, 1500, torch.rand(1500), exact=True, merge_threshold=300)
+    rb = _filled(2000, 1500, torch.rand(1500), merge_threshold=300)
     gen = torch.Generator().manual_seed(7)
     for _ in range(30):
         batch = rb.sample(128)
@@ -337,14 +337,14 @@ def _same_samples(first: TensorDictReplayBuffer, second: TensorDictReplayBuffer,
 
 @pytest.mark.parametrize("exact", [True, False])
 def test_state_dict_round_trip_is_weights_only_loadable(tmp_path: Path, exact: bool) -> None:
-    rb = _filled(300, 250, torch.rand(250), exact=exact, rerank_every=10)
+    rb = _filled(300, 250, torch.rand(250), rerank_every=1 if exact else 10)
     for _ in range(3):  # leave lagged updates pending: they must survive the round trip
         batch = rb.sample(32)
         rb.update_priority(batch["index"], torch.rand(32) * 3)
     LinearScheduler(rb, "beta", 1.0, 4).step()  # numpy float beta
     torch.save(rb.sampler.state_dict(), tmp_path / "sampler.pt")
     state = torch.load(tmp_path / "sampler.pt", weights_only=True)
-    fresh = _buffer(300, exact=exact, rerank_every=10)
+    fresh = _buffer(300, rerank_every=1 if exact else 10)
     fresh.extend(_transitions(250))
     fresh.sampler.load_state_dict(state)
     assert fresh.sampler.beta == rb.sampler.beta
@@ -376,10 +376,10 @@ def test_rb_dumps_loads_with_lazy_memmap_storage(tmp_path: Path) -> None:
 
 
 def test_sampler_dumps_loads_directly(tmp_path: Path) -> None:
-    sampler = RankBasedSampler(50, exact=True)
+    sampler = RankBasedSampler(50)
     sampler.update_priority(torch.arange(30), torch.rand(30))
     sampler.dumps(tmp_path / "s")
-    other = RankBasedSampler(50, exact=True)
+    other = RankBasedSampler(50)
     other.loads(tmp_path / "s")
     assert torch.equal(other.ranks(), sampler.ranks())
     with pytest.raises(ValueError, match="max_capacity=50"):
@@ -397,7 +397,7 @@ def test_empty_resets_the_sampler() -> None:
 
 # ---------------------------------------------------------------- storages and devices
 def test_buffer_helper_and_prefilled_storage() -> None:
-    rb = make_rank_based_buffer(64, batch_size=16, alpha=0.5, exact=True)
+    rb = make_rank_based_buffer(64, batch_size=16, alpha=0.5)
     rb.extend(_transitions(20))
     assert rb.sample()["priority_weight"].shape == (16,)
     assert rb.sampler.alpha == 0.5 and rb.sampler.exact
@@ -426,7 +426,7 @@ def test_two_dimensional_storage() -> None:
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 def test_follows_a_cuda_storage() -> None:
-    rb = _buffer(1000, storage=LazyTensorStorage(1000, device="cuda"), exact=True)
+    rb = _buffer(1000, storage=LazyTensorStorage(1000, device="cuda"))
     rb.extend(_transitions(500).to("cuda"))
     batch = rb.sample(256)
     assert rb.sampler.device.type == "cuda" and batch["index"].device.type == "cuda"
@@ -447,7 +447,7 @@ def test_torch_backend_samples_like_the_numpy_one(monkeypatch: pytest.MonkeyPatc
 
     def run() -> list[tuple[torch.Tensor, torch.Tensor]]:
         rb = _filled(3000, 2500, torch.rand(2500, generator=torch.Generator().manual_seed(9)),
-                     exact=exact, rerank_every=3, merge_threshold=700)
+                     rerank_every=1 if exact else 3, merge_threshold=700)
         out = []
         for step in range(12):
             torch.manual_seed(step)
