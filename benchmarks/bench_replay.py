@@ -1,4 +1,4 @@
-"""Replay cost: RankBasedSampler (lagged default, exact) vs TorchRL's C++ PrioritizedSampler and RandomSampler.
+"""Replay cost: RankBasedSampler (exact default, lagged) vs TorchRL's C++ PrioritizedSampler and RandomSampler.
 
 For each capacity the storage is full (3-robot joint transitions, as the flocking env writes them) and
 every sampler runs the loop of prioritized training with batch 1024:
@@ -12,14 +12,20 @@ The samplers alternate in blocks within one run so that machine noise hits them 
 ``blocks × iters`` loops per capacity, which covers ``blocks × iters / rerank_every`` re-rank periods of
 the lagged mode, so the MEAN includes the amortized cost of periodic re-ranking (and of the exact mode's
 merges); medians are reported too. Times are thread CPU time (``time.thread_time``: immune to other
-processes taking the core; wall-clock times are in the JSON too). One thread (``torch.set_num_threads``).
-Ratios are against TorchRL's ``PrioritizedSampler(alpha=0.7, beta=0.5)`` measured in the same run.
+processes taking the core; wall-clock times are in the JSON too). One thread (``torch.set_num_threads``),
+pinned to one CPU (``--cpu``). Ratios are against TorchRL's ``PrioritizedSampler(alpha=0.7, beta=0.5)``
+measured in the same run.
+
+The lag of the lagged mode is measured too (``lag_bias``): in the training pattern (sample, then update
+the sampled slots, 3 agents per round), a sampled slot is boosted to the top (or the top slot demoted to
+zero) and the samples drawn before the ranking shows it are counted.
 
 Usage::
 
     python benchmarks/bench_replay.py                    # capacities 1e4 1e5 1e6, writes benchmarks/results/replay.json
     python benchmarks/bench_replay.py --quick --out /tmp/replay.json
     python benchmarks/bench_replay.py --capacities 1000000 --blocks 40
+    python benchmarks/bench_replay.py --lag-only --out /tmp/lag.json      # just the lagged mode's lag
 """
 from __future__ import annotations
 
@@ -46,16 +52,17 @@ from flock_torchrl.replay import RankBasedSampler
 RESULTS = Path(__file__).parent / "results" / "replay.json"
 REFERENCE = "torchrl_prioritized"
 ALPHA, BETA = 0.7, 0.5
-# The issue's goals, at the largest capacity, on the sampler-level sample + update mean.
-GOALS = {"rank": 1.0, "rank_exact": 3.0}
+LAGGED = 100  # conf/replay/rank.yaml's rerank_every
+# The goals, at the largest capacity, on the sampler-level sample + update mean (medians reported too).
+GOALS = {"rank_exact": 1.5, "rank_lagged": 1.0}
 
 SAMPLERS: dict[str, Callable[[int], Sampler]] = {
-    "rank": lambda capacity: RankBasedSampler(capacity, alpha=ALPHA, beta=BETA),
-    "rank_exact": lambda capacity: RankBasedSampler(capacity, alpha=ALPHA, beta=BETA, exact=True),
+    "rank_exact": lambda capacity: RankBasedSampler(capacity, alpha=ALPHA, beta=BETA),
+    "rank_lagged": lambda capacity: RankBasedSampler(capacity, alpha=ALPHA, beta=BETA, rerank_every=LAGGED),
     REFERENCE: lambda capacity: PrioritizedSampler(capacity, alpha=ALPHA, beta=BETA),
     "random": lambda capacity: RandomSampler(),
 }
-PRIORITIZED = ("rank", "rank_exact", REFERENCE)
+PRIORITIZED = ("rank_exact", "rank_lagged", REFERENCE)
 
 
 def joint_transitions(n: int, n_agents: int = 3, seed: int = 0) -> TensorDict:
@@ -186,7 +193,7 @@ def add_ratios(rows: list[dict]) -> None:
 
 def time_rerank(capacity: int, repeats: int) -> dict[str, float]:
     """The cost of one full re-rank of a full buffer (what the lagged mode pays every rerank_every updates)."""
-    sampler = RankBasedSampler(capacity, alpha=ALPHA, beta=BETA)
+    sampler = RankBasedSampler(capacity, alpha=ALPHA, beta=BETA, rerank_every=LAGGED)
     sampler.update_priority(torch.arange(capacity), torch.rand(capacity))
     times = []
     for _ in range(repeats):
@@ -211,6 +218,48 @@ def bench_capacity(capacity: int, args: argparse.Namespace) -> dict:
     rows = [case_result(case) for case in cases]
     add_ratios(rows)
     return {"capacity": capacity, "rows": rows, **time_rerank(capacity, args.rerank_repeats)}
+
+
+def _lag_until(sampler: RankBasedSampler, storage: LazyTensorStorage, batch: int, slot: int, value: float,
+               done: Callable[[], bool], gen: torch.Generator) -> int:
+    """Sample + update until ``done()`` (``slot`` keeps ``value``): the number of samples drawn before it."""
+    samples = 0
+    while not done():
+        index, _ = sampler.sample(storage, batch)
+        samples += 1
+        priority = torch.rand(batch, generator=gen)
+        priority[index == slot] = value
+        sampler.update_priority(index, priority)
+    return samples
+
+
+def lag_bias(capacity: int, rerank_every: int, batch: int, events: int, seed: int = 0) -> dict:
+    """How many samples a boosted (or demoted) slot keeps its old rank for, in the training pattern."""
+    storage = full_storage(capacity)
+    sampler = RankBasedSampler(capacity, alpha=ALPHA, beta=BETA, rerank_every=rerank_every)
+    sampler._rng = torch.Generator().manual_seed(seed)
+    gen = torch.Generator().manual_seed(seed + 1)
+    sampler.update_priority(torch.arange(capacity), torch.rand(capacity, generator=gen))
+    lags: dict[str, list[int]] = {"boost": [], "demote": []}
+    for event in range(events):
+        for _ in range(int(torch.randint(rerank_every, (1,), generator=gen))):  # a random phase
+            index, _ = sampler.sample(storage, batch)
+            sampler.update_priority(index, torch.rand(batch, generator=gen))
+        index, _ = sampler.sample(storage, batch)
+        if event % 2 == 0:  # boost one sampled slot above everything
+            kind, slot, value = "boost", int(index[0]), 10.0 + event
+            done = lambda: int(sampler.ranks()[0]) == slot  # noqa: E731
+        else:  # demote the slot ranked first to zero
+            kind, slot, value = "demote", int(sampler.ranks()[0]), 0.0
+            index[0] = slot
+            done = lambda: int(sampler.ranks()[0]) != slot  # noqa: E731
+        priority = torch.rand(batch, generator=gen)
+        priority[index == slot] = value
+        sampler.update_priority(index, priority)
+        lags[kind].append(_lag_until(sampler, storage, batch, slot, value, done, gen))
+    summary_ = {kind: {"mean": statistics.fmean(v), "median": statistics.median(v), "max": max(v), "n": len(v)}
+                for kind, v in lags.items()}
+    return {"capacity": capacity, "rerank_every": rerank_every, "batch": batch, **summary_}
 
 
 def markdown(results: list[dict]) -> str:
@@ -258,11 +307,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--warmup", type=int, default=20)
     parser.add_argument("--rerank-repeats", type=int, default=5)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--cpu", type=int, default=None, help="pin to this CPU (default: the last one)")
+    parser.add_argument("--lag-events", type=int, default=200, help="boosts + demotions for lag_bias")
+    parser.add_argument("--lag-only", action="store_true", help="measure only the lagged mode's lag")
     parser.add_argument("--quick", action="store_true", help="a tiny run (CI smoke test)")
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
     if args.quick:
         args.capacities, args.blocks, args.iters, args.warmup, args.rerank_repeats = [2048, 16384], 2, 10, 2, 1
+        args.lag_events = 6
     args.capacities = [int(c) for c in args.capacities]
     return args
 
@@ -270,8 +323,18 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> dict:
     args = parse_args(argv)
     torch.set_num_threads(args.threads)
+    cpu = args.cpu if args.cpu is not None else max(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cpu})
     torch.manual_seed(0)
     load_before = os.getloadavg()
+    lag = lag_bias(10_000, LAGGED, args.batch, args.lag_events)
+    print(f"lagged mode (rerank_every={LAGGED}, S=1e4, batch {args.batch}): samples under the old rank, "
+          f"boosted slot mean {lag['boost']['mean']:.1f} / max {lag['boost']['max']}, "
+          f"demoted slot mean {lag['demote']['mean']:.1f} / max {lag['demote']['max']}")
+    if args.lag_only:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"lag": lag}, indent=2))
+        return {"lag": lag}
     results = [bench_capacity(capacity, args) for capacity in args.capacities]
     report = {
         "machine": {
@@ -279,6 +342,7 @@ def main(argv: list[str] | None = None) -> dict:
             "processor": platform.processor(),
             "cpu_count": os.cpu_count(),
             "threads": torch.get_num_threads(),
+            "pinned_cpu": cpu,
             "python": sys.version.split()[0],
             "torch": torch.__version__,
             "torchrl": torchrl.__version__,
@@ -299,6 +363,7 @@ def main(argv: list[str] | None = None) -> dict:
         },
         "results": results,
         "goals": goals(results),
+        "lag": lag,
     }
     table = markdown(results)
     print(table)

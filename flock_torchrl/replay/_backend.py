@@ -78,20 +78,21 @@ class _NumpyOps:
         return np.ones(n, dtype=bool)
 
     @staticmethod
+    def uninitialized(n: int) -> np.ndarray:
+        return np.empty(n, dtype=np.int64)
+
+    @staticmethod
     def sort(values: np.ndarray) -> np.ndarray:
         return np.sort(values)
 
     @staticmethod
-    def insert_sorted(values: np.ndarray, at: np.ndarray, items: np.ndarray) -> np.ndarray:
-        """``values`` with ``items`` inserted before the non-decreasing positions ``at`` (no sort)."""
-        size = values.size + items.size
-        where = at + np.arange(items.size)
-        out = np.empty(size, dtype=values.dtype)
-        out[where] = items
-        free = np.ones(size, dtype=bool)
-        free[where] = False
-        out[free] = values
-        return out
+    def merge(first: np.ndarray, second: np.ndarray) -> np.ndarray:
+        # A stable sort of two sorted runs is a linear merge (timsort).
+        return np.sort(np.concatenate([first, second]), kind="stable")
+
+    @staticmethod
+    def delete(values: np.ndarray, positions: np.ndarray) -> np.ndarray:
+        return np.delete(values, positions)
 
     @staticmethod
     def search(values: np.ndarray, queries: np.ndarray, right: bool = False) -> np.ndarray:
@@ -103,25 +104,14 @@ class _NumpyOps:
         return torch.searchsorted(torch.from_numpy(values), torch.from_numpy(queries)).numpy()
 
     @staticmethod
-    def counts_below(at: np.ndarray, size: int) -> np.ndarray:
-        """``c[j] = #{i : at[i] <= j}`` for ``j < size``, for non-decreasing ``at`` (one pass)."""
-        lengths = np.diff(at, prepend=0, append=size)
-        return np.repeat(np.arange(at.size + 1), lengths)
+    def count_less(values: np.ndarray, queries: np.ndarray) -> np.ndarray:
+        """For each sorted query, how many sorted values are strictly smaller (a stable merge)."""
+        order = np.argsort(np.concatenate([queries, values]), kind="stable")
+        return np.flatnonzero(order < queries.size) - np.arange(queries.size)
 
     @staticmethod
     def concat(arrays: list[np.ndarray]) -> np.ndarray:
         return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
-
-    @staticmethod
-    def unique_last(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The sorted distinct ``values`` and, for each, the position of its last occurrence."""
-        order = np.argsort(values, kind="stable")  # equal values keep their order of appearance
-        ordered = values[order]
-        last = np.empty(ordered.size, dtype=bool)
-        if ordered.size:
-            last[-1] = True
-            np.not_equal(ordered[1:], ordered[:-1], out=last[:-1])
-        return ordered[last], order[last]
 
     @staticmethod
     def where(condition: np.ndarray, first: np.ndarray, second: np.ndarray) -> np.ndarray:
@@ -193,20 +183,22 @@ class _TorchOps:
     def ones_bool(self, n: int) -> torch.Tensor:
         return torch.ones(n, dtype=torch.bool, device=self.device)
 
+    def uninitialized(self, n: int) -> torch.Tensor:
+        return torch.empty(n, dtype=torch.int64, device=self.device)
+
     @staticmethod
     def sort(values: torch.Tensor) -> torch.Tensor:
         return torch.sort(values).values
 
-    def insert_sorted(self, values: torch.Tensor, at: torch.Tensor, items: torch.Tensor) -> torch.Tensor:
-        """``values`` with ``items`` inserted before the non-decreasing positions ``at`` (no sort)."""
-        size = values.numel() + items.numel()
-        where = at + torch.arange(items.numel(), device=self.device)
-        out = torch.empty(size, dtype=values.dtype, device=self.device)
-        out[where] = items
-        free = torch.ones(size, dtype=torch.bool, device=self.device)
-        free[where] = False
-        out[free] = values
-        return out
+    @staticmethod
+    def merge(first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
+        return torch.sort(torch.cat([first, second])).values
+
+    @staticmethod
+    def delete(values: torch.Tensor, positions: torch.Tensor) -> torch.Tensor:
+        keep = torch.ones(values.numel(), dtype=torch.bool, device=values.device)
+        keep[positions] = False
+        return values[keep]
 
     @staticmethod
     def search(values: torch.Tensor, queries: torch.Tensor, right: bool = False) -> torch.Tensor:
@@ -216,24 +208,13 @@ class _TorchOps:
     def search_large(values: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
         return torch.searchsorted(values, queries)
 
-    def counts_below(self, at: torch.Tensor, size: int) -> torch.Tensor:
-        """``c[j] = #{i : at[i] <= j}`` for ``j < size``, for non-decreasing ``at`` (one pass)."""
-        edges = at.new_tensor([0]), at.new_tensor([size])
-        lengths = torch.diff(at, prepend=edges[0], append=edges[1])
-        return torch.repeat_interleave(torch.arange(at.numel() + 1, device=self.device), lengths)
+    @staticmethod
+    def count_less(values: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
+        return torch.searchsorted(values, queries)
 
     @staticmethod
     def concat(arrays: list[torch.Tensor]) -> torch.Tensor:
         return arrays[0] if len(arrays) == 1 else torch.cat(arrays)
-
-    @staticmethod
-    def unique_last(values: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The sorted distinct ``values`` and, for each, the position of its last occurrence."""
-        ordered, order = torch.sort(values, stable=True)
-        last = torch.ones_like(ordered, dtype=torch.bool)
-        if ordered.numel():
-            last[:-1] = ordered[1:] != ordered[:-1]
-        return ordered[last], order[last]
 
     @staticmethod
     def where(condition: torch.Tensor, first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:

@@ -2,18 +2,17 @@
 
 Rank-based replay needs, at sampling time, the storage slot at a given rank of the current
 priorities. Re-sorting all S priorities after every update costs O(S log S) (about 0.1 s for
-S = 1e6 on one core with torch), so the ranking is kept as a sorted base array plus a patch:
+S = 1e6 on one core with torch), so the ranking is kept as a two-level sorted structure instead:
 
-* ``base``: one sorted array of keys, rebuilt or merged rarely. Keys removed since then stay in it;
-  their sorted positions are listed in ``dead``, so a removal costs O(B log S), not O(S).
-* ``delta``: the sorted keys inserted since, each with the number of live base keys below it.
+* ``base``: one sorted array of keys, rebuilt rarely. Keys removed since the rebuild stay in it
+  and are listed in ``dead`` (their sorted positions), so removing costs O(B log S), not O(S).
+* ``delta``: a small sorted array of the keys inserted since the rebuild.
 
-The i-th smallest live key is found with two binary searches into the small patch arrays per query.
-An update rewrites the patch arrays (O(pending) memory passes, no sort) and one binary search per
-inserted key into the base. When the patch outgrows ``merge_threshold`` keys it is merged into a
-new ``base`` in O(S), without sorting. Each key packs the float32 bit pattern of a non-negative
-priority (monotone in the value) into the high 32 bits and the slot into the low 32 bits, so keys
-are unique and order by priority, ties by slot.
+The i-th smallest live key is found from the sorted positions of the dead keys and of the delta
+keys with a few binary searches per query. When ``delta`` plus ``dead`` outgrow
+``merge_threshold`` keys, both are merged into a new ``base`` in O(S) (no sort). Each key packs
+the float32 bit pattern of a non-negative priority (monotone in the value) into the high 32 bits
+and the slot into the low 32 bits, so keys are unique and order by priority, ties by slot.
 
 On CPU the arrays are NumPy arrays (see :mod:`flock_torchrl.replay._backend`); on other devices the
 same code runs on torch tensors.
@@ -78,7 +77,8 @@ class RankIndex:
         self.merge_threshold = int(merge_threshold)
         self._device = torch.device("cpu") if device is None else torch.device(device)
         self._ops = array_ops(self._device)
-        self._set_base(self._ops.empty())
+        self._base = self._ops.empty()
+        self._reset_pending()
 
     @property
     def device(self) -> torch.device:
@@ -90,7 +90,8 @@ class RankIndex:
         keys = self.keys()
         self._device = torch.device(device)
         self._ops = array_ops(self._device)
-        self._set_base(self._ops.array(keys.to(self._device)))
+        self._base = self._ops.array(keys.to(self._device))
+        self._reset_pending()
         return self
 
     def __len__(self) -> int:
@@ -103,20 +104,17 @@ class RankIndex:
 
     def rebuild(self, keys: torch.Tensor) -> None:
         """Replaces the content by ``keys`` (unique, any order) with one sort."""
-        self._set_base(self._ops.sort(self._ops.array(keys)))
-
-    def _set_base(self, base: Array) -> None:
-        self._base = base
+        self._base = self._ops.sort(self._ops.array(keys))
         self._reset_pending()
 
     def _reset_pending(self) -> None:
         ops = self._ops
         self._dead = ops.empty()  # sorted positions in base of the removed keys
         self._delta = ops.empty()  # sorted inserted keys
-        self._delta_lower = ops.empty()  # live base keys below each delta key (non-decreasing)
-        self._tables: tuple[Array, Array] | None = None
-        # Sorted base positions and keys of the last remembered lookup: a replay loop usually
-        # updates the keys it just sampled, and base positions only change at a merge or rebuild.
+        self._delta_base_position = ops.empty()  # searchsorted(base, delta), sorted too
+        self._lookup: tuple[Array, Array] | None = None
+        # Sorted base positions and keys of the last lookup: a replay loop usually updates the
+        # keys it just sampled, and base positions only change at a merge or rebuild.
         self._recent: tuple[Array, Array] | None = None
 
     def keys(self) -> torch.Tensor:
@@ -124,53 +122,32 @@ class RankIndex:
         self.merge()
         return self._ops.tensor(self._base)
 
-    # ------------------------------------------------------------------ updates
     def replace(self, removed: torch.Tensor | Array, inserted: torch.Tensor | Array) -> None:
         """Removes the present keys ``removed`` and inserts the absent keys ``inserted``.
 
         Both may be torch tensors or arrays of this index's backend (:func:`array_ops`).
         """
         ops = self._ops
-        removed, inserted = ops.sort(ops.array(removed)), ops.sort(ops.array(inserted))
-        if not len(removed) and not len(inserted):
-            return
-        from_delta = ops.empty()
-        if len(removed) and len(self._delta):
-            position = ops.search(self._delta, removed).clip(max=len(self._delta) - 1)
-            in_delta = self._delta[position] == removed
-            from_delta, removed = position[in_delta], removed[~in_delta]
         if len(removed):
-            self._remove_from_base(removed)
-        self._splice_delta(from_delta, inserted)
-        self._tables = None
+            self._remove(ops.sort(ops.array(removed)))
+        if len(inserted):
+            self._add(ops.sort(ops.array(inserted)))
+        self._lookup = None
         if self.pending > self.merge_threshold:
             self.merge()
 
-    def _remove_from_base(self, keys: Array) -> None:
-        """Marks the sorted base ``keys`` dead and lowers the counts of the delta keys above them."""
+    def _remove(self, keys: Array) -> None:
         ops = self._ops
-        position = self._base_positions(keys)
-        self._dead = ops.insert_sorted(self._dead, ops.search(self._dead, position), position)
+        in_base = keys
         if len(self._delta):
-            # Each delta key has one live base key less below it per removed key below it.
-            self._delta_lower = self._delta_lower - ops.counts_below(ops.search(self._delta, keys), len(self._delta))
-
-    def _splice_delta(self, dropped: Array, keys: Array) -> None:
-        """Deletes the delta entries at positions ``dropped`` and inserts the sorted ``keys``."""
-        ops = self._ops
-        delta, lower = self._delta, self._delta_lower
-        if len(dropped):
-            keep = ops.ones_bool(len(delta))
-            keep[dropped] = False
-            delta, lower = delta[keep], lower[keep]
-        if len(keys):
-            base_position = ops.search_large(self._base, keys)
-            # live base keys below = base keys below - dead base keys below
-            new_lower = base_position - ops.search(self._dead, base_position)
-            at = ops.search(delta, keys)
-            delta = ops.insert_sorted(delta, at, keys)
-            lower = ops.insert_sorted(lower, at, new_lower)
-        self._delta, self._delta_lower = delta, lower
+            position = ops.search(self._delta, keys).clip(max=len(self._delta) - 1)
+            in_delta = self._delta[position] == keys
+            in_base = keys[~in_delta]
+            delta_position = position[in_delta]
+            self._delta = ops.delete(self._delta, delta_position)
+            self._delta_base_position = ops.delete(self._delta_base_position, delta_position)
+        if len(in_base):
+            self._dead = ops.merge(self._dead, self._base_positions(in_base))
 
     def _base_positions(self, keys: Array) -> Array:
         """Positions of the sorted live base ``keys``, from the last lookup where possible."""
@@ -186,16 +163,20 @@ class RankIndex:
             position[missing] = ops.search_large(self._base, keys[missing])
         return position
 
-    # ------------------------------------------------------------------ lookups
+    def _add(self, keys: Array) -> None:
+        # Positions in ``base`` are monotone in the key, so the two arrays merge independently.
+        ops = self._ops
+        self._delta_base_position = ops.merge(self._delta_base_position, ops.search_large(self._base, keys))
+        self._delta = ops.merge(self._delta, keys)
+
     def _lookup_tables(self) -> tuple[Array, Array]:
-        """(live position of every delta key, dead base positions minus their own rank)."""
-        if self._tables is None:
+        """(live position of every delta key, dead positions minus their own rank)."""
+        if self._lookup is None:
             ops = self._ops
-            self._tables = (
-                self._delta_lower + ops.arange(len(self._delta)),
-                self._dead - ops.arange(len(self._dead)),
-            )
-        return self._tables
+            dead_before = ops.count_less(self._dead, self._delta_base_position)
+            delta_position = self._delta_base_position - dead_before + ops.arange(len(self._delta))
+            self._lookup = (delta_position, self._dead - ops.arange(len(self._dead)))
+        return self._lookup
 
     def keys_at(self, positions: torch.Tensor, remember: bool = False) -> torch.Tensor:
         """The keys at ``positions`` (0 = the smallest key) of the live set.
@@ -210,12 +191,12 @@ class RankIndex:
         if not self.pending:
             return self._from_base(positions, remember)
         ops = self._ops
-        delta_live, live_before_dead = self._lookup_tables()
+        delta_position, live_before_dead = self._lookup_tables()
         base_rank, from_delta, hit = positions, None, None
-        if len(delta_live):
-            delta_before = ops.search(delta_live, positions)
-            nearest = delta_before.clip(max=len(delta_live) - 1)
-            hit = delta_live[nearest] == positions
+        if len(delta_position):
+            delta_before = ops.search(delta_position, positions)
+            nearest = delta_before.clip(max=len(delta_position) - 1)
+            hit = delta_position[nearest] == positions
             from_delta = self._delta[nearest]
             base_rank = positions - delta_before
         if not len(self._base):
@@ -240,10 +221,16 @@ class RankIndex:
         if not self.pending:
             return
         ops = self._ops
+        delta_position, _ = self._lookup_tables()
         live = ops.ones_bool(len(self._base))
         live[self._dead] = False
-        # delta_lower is where each delta key goes among the live base keys.
-        self._set_base(ops.insert_sorted(self._base[live], self._delta_lower, self._delta))
+        from_base = ops.ones_bool(len(self))
+        from_base[delta_position] = False
+        merged = ops.uninitialized(len(self))
+        merged[delta_position] = self._delta
+        merged[from_base] = self._base[live]
+        self._base = merged
+        self._reset_pending()
 
     def __repr__(self) -> str:
         return (

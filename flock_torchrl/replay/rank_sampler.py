@@ -48,6 +48,15 @@ def _as_python_float(value: Any, name: str) -> float:
     return result
 
 
+def _last_occurrences(index: torch.Tensor) -> torch.Tensor:
+    """Positions of the last occurrence of every distinct value of the 1-D ``index``."""
+    count = index.numel()
+    distinct, inverse = torch.unique(index.flip(0), return_inverse=True)
+    position = torch.arange(count, device=index.device)
+    first_flipped = torch.full_like(distinct, count).scatter_reduce_(0, inverse, position, "amin")
+    return count - 1 - first_flipped
+
+
 class RankBasedSampler(Sampler):
     r"""Rank-based prioritized sampler (Schaul et al., 2016) for TorchRL replay buffers.
 
@@ -477,10 +486,21 @@ class RankBasedSampler(Sampler):
         self._written_end = max(self._written_end, high + 1)
         return index, priority
 
-    def _write(self, index: torch.Tensor, priority: torch.Tensor) -> None:
-        """Stores ``|priority| + eps`` at the distinct slots ``index``."""
+    def _write(self, index: torch.Tensor, priority: torch.Tensor, batches: bool = False) -> None:
+        """Stores ``|priority| + eps``; repeated indices keep one of their values (the last on CPU).
+
+        With ``batches`` (rows of agent batches, flattened in agent order) the last value of a
+        repeated index is kept on every device, as consecutive calls would.
+        """
         self._allocate()
-        self._priority[index] = priority.abs().to(self.dtype).add_(self._eps)
+        raw = priority.abs()
+        peak = raw.max().item()
+        if self._max_priority is None or peak > self._max_priority:
+            self._max_priority = float(peak)
+        if batches:
+            last = _last_occurrences(index)
+            index, raw = index[last], raw[last]
+        self._priority[index] = raw.to(self.dtype).add_(self._eps)
 
     def _rank(self, slots: Any) -> None:
         """Moves unique ``slots`` (an array of :func:`array_ops`) to the ranks of their priorities."""
@@ -558,16 +578,12 @@ class RankBasedSampler(Sampler):
         if not index.numel():
             return
         # A slot given several times keeps its last value, as consecutive updates would.
-        peak = priority.abs().max().item()  # over every value given, as consecutive calls would see
-        if self._max_priority is None or peak > self._max_priority:
-            self._max_priority = float(peak)
-        slots, last = self._ops.unique_last(self._ops.array(index))
-        index = self._ops.tensor(slots)
-        self._write(index, priority[self._ops.tensor(last)])
+        self._write(index, priority, batches=len(batch_shape) > 1)
         if immediate or self._rerank_every == 1:
-            self._rank(slots)
+            self._rank(self._unique_slots(index))
             return
         if not self._all_ranked(index):  # a slot entering the buffer is ranked at once in every mode
+            slots = self._unique_slots(index)
             self._rank(slots[self._ops.view(self._slot_key)[slots] == _UNRANKED])
         self._pending.append(index)
         self._updates_since_rerank += 1

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_replay.py"
-SAMPLERS = ["rank", "rank_exact", "torchrl_prioritized", "random"]
+SAMPLERS = ["rank_exact", "rank_lagged", "torchrl_prioritized", "random"]
 
 
 @pytest.mark.integration
@@ -20,7 +20,7 @@ def test_quick_benchmark_writes_expected_json(tmp_path: Path) -> None:
         capture_output=True, text=True, timeout=300,
     )
     assert proc.returncode == 0, proc.stderr
-    assert "| capacity | sampler |" in proc.stdout and "goal rank:" in proc.stdout
+    assert "| capacity | sampler |" in proc.stdout and "goal rank_exact:" in proc.stdout
     report = json.loads(out.read_text())
     assert report["machine"]["threads"] == 1 and report["settings"]["quick"]
     assert [result["capacity"] for result in report["results"]] == [2048, 16384]
@@ -34,6 +34,7 @@ def test_quick_benchmark_writes_expected_json(tmp_path: Path) -> None:
                 assert row["wall"][key]["median_us"] > 0
             reference = result["rows"][2]["cpu"]["total"]["mean_us"]
             assert row["ratio_vs_torchrl"]["total_mean"] == pytest.approx(row["cpu"]["total"]["mean_us"] / reference)
-    assert set(report["goals"]) == {"rank", "rank_exact"}
+    assert set(report["goals"]) == {"rank_exact", "rank_lagged"}
+    assert 0 <= report["lag"]["boost"]["max"] < 100 and report["lag"]["demote"]["n"] == 3
     for goal in report["goals"].values():
         assert goal["met"] == (goal["ratio_total_mean"] <= goal["max_ratio_total_mean"])
