@@ -110,6 +110,10 @@ class _NumpyOps:
         return np.flatnonzero(order < queries.size) - np.arange(queries.size)
 
     @staticmethod
+    def concat(arrays: list[np.ndarray]) -> np.ndarray:
+        return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
+
+    @staticmethod
     def where(condition: np.ndarray, first: np.ndarray, second: np.ndarray) -> np.ndarray:
         return np.where(condition, first, second)
 
@@ -207,6 +211,10 @@ class _TorchOps:
     @staticmethod
     def count_less(values: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
         return torch.searchsorted(values, queries)
+
+    @staticmethod
+    def concat(arrays: list[torch.Tensor]) -> torch.Tensor:
+        return arrays[0] if len(arrays) == 1 else torch.cat(arrays)
 
     @staticmethod
     def where(condition: torch.Tensor, first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
