@@ -76,8 +76,9 @@ def migrate(payload: dict[str, Any]) -> dict[str, Any]:
     """A format-version-1 payload brought to the current version; other versions are returned as they are.
 
     Version 1 configs may lack keys whose default has changed since (``V1_ENV_DEFAULTS``): they are filled with
-    the value that version ran with, so that the policy flies in the env it was trained in. ``payload`` itself is
-    not modified.
+    the value that version ran with, so that the policy flies in the env it was trained in, and the rank sampler's
+    ``exact: false`` (a flag that ``rerank_every`` alone now expresses) is dropped. ``payload`` itself is not
+    modified.
 
     Examples:
         >>> migrate({"version": 1, "config": {"env": {"scenario": "static"}}})["config"]["env"]["obstacle_order"]
@@ -88,6 +89,10 @@ def migrate(payload: dict[str, Any]) -> dict[str, Any]:
     config = dict(payload.get("config") or {})
     if "env" in config:
         config["env"] = {**V1_ENV_DEFAULTS, **dict(config["env"])}
+    sampler = dict((config.get("replay") or {}).get("sampler") or {})
+    if sampler.get("exact") is False:  # the rank sampler's old lazy flag: rerank_every alone says it now
+        sampler.pop("exact")
+        config["replay"] = {**config["replay"], "sampler": sampler}
     return {**payload, "config": config, "version": 2}
 
 
