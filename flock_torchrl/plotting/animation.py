@@ -26,7 +26,7 @@ from tensordict import TensorDictBase
 from flock_torchrl.envs.config import FlockingConfig
 from flock_torchrl.plotting.episode_data import EpisodeTrace, episode_trace
 from flock_torchrl.plotting.trajectory import draw_arena
-from flock_torchrl.policies.olfati_saber import perceived_obstacles
+from flock_torchrl.envs.perception import perceived_obstacles
 
 __all__ = ["save_episode_gif", "render_episode_frames"]
 

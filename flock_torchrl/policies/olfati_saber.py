@@ -53,7 +53,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from flock_torchrl.envs.config import FlockingConfig
 from flock_torchrl.envs.dynamics import planar_norm
-from flock_torchrl.envs.perception import communication_graph, pairwise_offsets, shared_perception
+from flock_torchrl.envs.perception import communication_graph, pairwise_offsets, perceived_obstacles, shared_perception
 
 __all__ = [
     "OlfatiSaberController",
@@ -113,46 +113,6 @@ def phi_alpha(z: torch.Tensor, r_alpha: float, d_alpha: float, h: float = 0.2, a
 def phi_beta(z: torch.Tensor, d_beta: float, h: float = 0.9) -> torch.Tensor:
     """β (repulsive) action function ``φ_β(z) = ρ_h(z / d_β)(σ_1(z - d_β) - 1)`` (≤ 0)."""
     return bump(z / d_beta, h) * (sigma_1(z - d_beta) - 1.0)
-
-
-def perceived_obstacles(
-    robot_pos: torch.Tensor, obstacle_pos: torch.Tensor, rho_c: float, rho_p: float
-) -> torch.Tensor:
-    """Shared perception (paper Fig. 2) of batch-first positions: ``[*B, N, M]`` bool, robot i sees obstacle k
-    if i, or a robot within ``rho_c`` of i, is within ``rho_p`` of k.
-
-    The env's own rule (:func:`flock_torchrl.envs.perception.shared_perception` on its env-last layout), so the
-    controller and the plots know exactly the obstacles that the observations flag as seen.
-
-    Args:
-        robot_pos: ``[*B, N, 2]``.  obstacle_pos: ``[*B, M, 2]`` (same batch shape).
-        rho_c: communication range.  rho_p: sensing range.
-
-    Examples:
-        >>> import torch
-        >>> robots = torch.tensor([[0.0, 0.0], [0.15, 0.0], [1.0, 1.0]])
-        >>> obstacle = torch.tensor([[0.4, 0.0]])  # 0.25 from robot 1 only
-        >>> perceived_obstacles(robots, obstacle, rho_c=0.2, rho_p=0.3).squeeze(-1).tolist()
-        [True, True, False]
-    """
-    batch = robot_pos.shape[:-2]
-    planar = robot_pos.dim() >= 2 and robot_pos.shape[-1] == 2 and obstacle_pos.shape[-1:] == (2,)
-    if not planar or obstacle_pos.shape[:-2] != batch:
-        raise ValueError(f"robot_pos must be [*B, N, 2] and obstacle_pos [*B, M, 2] with the same batch, got "
-                         f"{list(robot_pos.shape)} and {list(obstacle_pos.shape)}")
-    n, m = robot_pos.shape[-2], obstacle_pos.shape[-2]
-    robots, obstacles = _env_last(robot_pos), _env_last(obstacle_pos)
-    adjacency = communication_graph(planar_norm(pairwise_offsets(robots, robots)), rho_c)
-    seen = shared_perception(adjacency, planar_norm(pairwise_offsets(robots, obstacles)), rho_p)  # [N, M, B]
-    return seen.permute(2, 0, 1).reshape(*batch, n, m)
-
-
-def _env_last(points: torch.Tensor) -> torch.Tensor:
-    """Batch-first ``[*B, K, 2]`` points as the env's env-last ``[K, 2, B]`` (``B`` the flattened batch)."""
-    k = points.shape[-2]
-    flat = points.reshape(math.prod(points.shape[:-2]), k, 2)
-    # contiguous: the env's perception runs about twice as fast on it as on the permuted view
-    return (flat if flat.is_floating_point() else flat.float()).permute(1, 2, 0).contiguous()
 
 
 def _clip_norm(vectors: torch.Tensor, max_norm: float) -> torch.Tensor:
