@@ -255,7 +255,7 @@ def measure(
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n-agents", type=int, default=3)
-    parser.add_argument("--obs-dim", type=int, default=39, help="3 robots, 5 obstacles (SPEC §2)")
+    parser.add_argument("--obs-dim", type=int, default=39, help="3 robots, 5 obstacles (the paper's static scenario)")
     parser.add_argument("--batch", type=int, default=1024)
     parser.add_argument("--adam", nargs="+", choices=("default", "fused"), default=["default", "fused"])
     parser.add_argument("--sampling", nargs="+", choices=("per_agent", "shared"), default=["per_agent", "shared"])
