@@ -22,7 +22,7 @@ def test_probabilities_are_the_normalized_power_law(alpha: float) -> None:
 
 
 def test_top_rank_probability_at_one_million() -> None:
-    """The rank law at S = 1e6: P(rank 1) ≈ 0.005 at S = 1e6, α = 0.7 -- about 5 draws per batch of 1024."""
+    """The rank law: P(rank 1) ≈ 0.005 at S = 1e6, α = 0.7 -- about 5 draws per batch of 1024."""
     law = PowerLawRanks(0.7, max_size=1_000_000)
     p_top = law.top_probability(1_000_000)
     total = torch.arange(1, 1_000_001, dtype=torch.float64).pow(-0.7).sum().item()
