@@ -25,7 +25,7 @@ from pathlib import Path
 
 import torch
 
-from flock_torchrl.analysis.episodes import split_label
+from flock_torchrl.analysis.episodes import split_labels
 from flock_torchrl.evaluation import evaluate_baseline_for, evaluate_checkpoint
 from flock_torchrl.trainers.checkpoint import load_checkpoint
 
@@ -96,10 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", type=Path, required=True, help="figure path; the JSON goes beside it")
     args = parser.parse_args(argv)
-    try:
-        labelled = [split_label(item) for item in args.runs]
-    except ValueError as error:
-        parser.error(str(error))
+    labelled = split_labels(parser, args.runs)
     if args.every < 1 or args.episodes < 1:
         parser.error(f"--every and --episodes must be >= 1, got {args.every} and {args.episodes}")
     torch.set_num_threads(args.threads)

@@ -3,6 +3,7 @@ their command lines, each on fresh episodes of the env it was trained in, then t
 same episodes."""
 from __future__ import annotations
 
+import argparse
 from collections.abc import Iterator
 
 from omegaconf import OmegaConf
@@ -13,7 +14,7 @@ from flock_torchrl.evaluation import baseline_policy, load_policy, resolve_check
 from flock_torchrl.trainers.builders import make_env
 from flock_torchrl.trainers.checkpoint import load_checkpoint
 
-__all__ = ["split_label", "policies_on_episodes"]
+__all__ = ["split_label", "split_labels", "policies_on_episodes"]
 
 
 def split_label(item: str) -> tuple[str, str]:
@@ -27,6 +28,14 @@ def split_label(item: str) -> tuple[str, str]:
     if not sep:
         raise ValueError(f"expected LABEL=CHECKPOINT, got {item!r}")
     return label, checkpoint
+
+
+def split_labels(parser: argparse.ArgumentParser, items: list[str]) -> list[tuple[str, str]]:
+    """Every ``"LABEL=CHECKPOINT"`` of a command line split; a malformed one ends the command via ``parser.error``."""
+    try:
+        return [split_label(item) for item in items]
+    except ValueError as error:
+        parser.error(str(error))
 
 
 def policies_on_episodes(

@@ -25,7 +25,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from tensordict.nn import TensorDictModuleBase
 
-from flock_torchrl.analysis.episodes import policies_on_episodes, split_label
+from flock_torchrl.analysis.episodes import policies_on_episodes, split_labels
 from flock_torchrl.envs import FlockingEnv
 from flock_torchrl.metrics import pairwise_distances
 
@@ -71,10 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True, help="JSON path")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    try:
-        labelled = [split_label(item) for item in args.policies]
-    except ValueError as error:
-        parser.error(str(error))
+    labelled = split_labels(parser, args.policies)
     rows: dict[str, dict[str, float]] = {}
     for label, policy, env in policies_on_episodes(labelled, args.episodes, args.seed):
         rows[label] = contact_split(policy, env, args.near)

@@ -29,7 +29,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from tensordict.nn import TensorDictModuleBase
 
-from flock_torchrl.analysis.episodes import policies_on_episodes, split_label
+from flock_torchrl.analysis.episodes import policies_on_episodes, split_labels
 from flock_torchrl.envs import FlockingEnv
 from flock_torchrl.metrics import is_connected, pairwise_distances
 from flock_torchrl.metrics.graph import upper_pairs
@@ -59,10 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True, help="figure path (.png); the JSON goes beside it")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    try:
-        labelled = [split_label(item) for item in args.policies]
-    except ValueError as error:
-        parser.error(str(error))
+    labelled = split_labels(parser, args.policies)
     curves: dict[str, dict[str, list[float]]] = {}
     for label, policy, env in policies_on_episodes(labelled, args.episodes, args.seed):
         curves[label] = timeline(policy, env)

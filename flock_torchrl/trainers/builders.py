@@ -84,9 +84,6 @@ def make_batched_update(cfg: DictConfig, loss: MADDPGLoss, optimizers: MADDPGOpt
     """The one-pass update of all agents for ``algorithm.update_mode=batched``; ``None`` for the sequential loop."""
     if cfg.algorithm.update_mode == "sequential":
         return None
-    if cfg.algorithm.parameter_sharing:
-        raise ValueError("config key algorithm.update_mode=batched needs separate networks per agent, got "
-                         "algorithm.parameter_sharing=true; set algorithm.update_mode=sequential")
     return BatchedMADDPGUpdate(loss, optimizers)
 
 

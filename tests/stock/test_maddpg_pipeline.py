@@ -76,6 +76,21 @@ def make_collector(env: FlockingEnv, policy: TensorDictSequential, iterations: i
                      auto_register_policy_transforms=False)
 
 
+def shared_sample_step(loss, optimizer, updater, buffer):
+    """One update of the shared-sample loss on a prioritized batch: the batch (with its td_error) and the priorities
+    its slots had before."""
+    batch = buffer.sample()
+    before = stored_priorities(buffer, batch["index"])
+    out = loss(batch)  # writes batch["td_error"], [BATCH, n_robots]
+    assert torch.isfinite(out["loss_value"]) and torch.isfinite(out["loss_actor"])
+    optimizer.zero_grad()
+    (out["loss_value"] + out["loss_actor"]).backward()
+    optimizer.step()
+    buffer.update_tensordict_priority(batch)
+    updater.step()
+    return batch, before
+
+
 def stored_priorities(buffer: TensorDictReplayBuffer, index: torch.Tensor) -> torch.Tensor:
     """The sampler's current priority of each storage slot in ``index`` (read through its public state)."""
     state = buffer.sampler.state_dict()
@@ -114,15 +129,7 @@ def test_maddpg_loss_trains_torchrl_modules_with_collector_rank_sampler_and_soft
         buffer.extend(data.reshape(-1))
         explore[1].step(data.numel())
         for _ in range(4):
-            batch = buffer.sample()
-            before = stored_priorities(buffer, batch["index"])
-            out = loss(batch)  # writes batch["td_error"], [BATCH, n_robots]
-            assert torch.isfinite(out["loss_value"]) and torch.isfinite(out["loss_actor"])
-            optimizer.zero_grad()
-            (out["loss_value"] + out["loss_actor"]).backward()
-            optimizer.step()
-            buffer.update_tensordict_priority(batch)
-            updater.step()
+            batch, before = shared_sample_step(loss, optimizer, updater, buffer)
             after = stored_priorities(buffer, batch["index"])
             # the sampler keeps |δ| + eps, reduced over robots with its default "max"
             torch.testing.assert_close(after, batch["td_error"].amax(-1) + buffer.sampler.eps)
@@ -177,15 +184,7 @@ def test_torchrl_ddpg_loss_drops_in_on_the_same_modules() -> None:
     for data in collector:
         buffer.extend(with_agent_done_flags(data.reshape(-1)))
         for _ in range(3):
-            batch = buffer.sample()
-            before = stored_priorities(buffer, batch["index"])
-            out = loss(batch)
-            assert torch.isfinite(out["loss_value"]) and torch.isfinite(out["loss_actor"])
-            optimizer.zero_grad()
-            (out["loss_value"] + out["loss_actor"]).backward()
-            optimizer.step()
-            buffer.update_tensordict_priority(batch)
-            updater.step()
+            batch, before = shared_sample_step(loss, optimizer, updater, buffer)
             assert batch["td_error"].shape == (BATCH, env.n_robots)
             assert not torch.equal(before, stored_priorities(buffer, batch["index"]))
     collector.shutdown()
