@@ -30,8 +30,21 @@ REFERENCE = {
 }
 
 
+# The counts and fractions (success, CCBRR, CCBRO, connectivity) must match exactly. The means of distances and the
+# return are sums of float32 terms that round differently on other CPUs (these references: an Intel Xeon; on an AMD
+# EPYC, static_per_maddpg's return is 25.0335 with one torch thread and 25.0263 with two, 2.4e-4 relative off), so
+# they get 1e-3. A changed observation layout or policy moves the counts and the return by far more.
+EXACT, FLOAT_REL = 4, 1e-3
+
+
 def as_reference(metrics: dict) -> tuple:
     return tuple(metrics[key] for key in KEYS)
+
+
+def matches_reference(metrics: dict, reference: tuple) -> bool:
+    values = as_reference(metrics)
+    return (values[:EXACT] == pytest.approx(reference[:EXACT], rel=1e-6, abs=1e-6)
+            and values[EXACT:] == pytest.approx(reference[EXACT:], rel=FLOAT_REL))
 
 
 def eval_in_process(compose_config, tmp_path, name: str, *overrides: str) -> dict:
@@ -44,7 +57,7 @@ def eval_in_process(compose_config, tmp_path, name: str, *overrides: str) -> dic
 @pytest.mark.parametrize("name", sorted(SCENARIO))
 def test_shipped_policies_fly_exactly_as_before(name):
     metrics = evaluate_checkpoint(f"pretrained:{name}", episodes=EPISODES, seed=SEED)
-    assert as_reference(metrics) == pytest.approx(REFERENCE[name], rel=1e-5, abs=1e-6)
+    assert matches_reference(metrics, REFERENCE[name]), as_reference(metrics)
 
 
 @pytest.mark.parametrize("with_scenario", [False, True], ids=["no override", "env=<its scenario>"])
@@ -52,7 +65,7 @@ def test_shipped_policies_fly_exactly_as_before(name):
 def test_flock_eval_flies_every_shipped_policy_in_its_env(compose_config, tmp_path, name, with_scenario):
     overrides = [f"env={SCENARIO[name]}"] if with_scenario else []
     metrics = eval_in_process(compose_config, tmp_path, name, *overrides)
-    assert as_reference(metrics) == pytest.approx(REFERENCE[name], rel=1e-5, abs=1e-6)
+    assert matches_reference(metrics, REFERENCE[name]), as_reference(metrics)
     assert json.loads((tmp_path / "metrics.json").read_text())["scenario"] == SCENARIO[name]
 
 
@@ -62,7 +75,7 @@ def test_flock_eval_flies_every_shipped_policy_in_its_env(compose_config, tmp_pa
                                             ("dynamic_per_maddpg", "env.reward.obstacle_lookahead=0.5")])
 def test_a_no_op_override_gives_identical_metrics(compose_config, tmp_path, name, override):
     metrics = eval_in_process(compose_config, tmp_path, name, override)
-    assert as_reference(metrics) == pytest.approx(REFERENCE[name], rel=1e-5, abs=1e-6)
+    assert matches_reference(metrics, REFERENCE[name]), as_reference(metrics)
 
 
 def test_overrides_apply_on_top_of_the_checkpoint_env(compose_config):
@@ -111,8 +124,7 @@ def test_flock_eval_cli_with_the_policys_scenario_and_a_refused_one(tmp_path):
     common = [f"eval.episodes={EPISODES}", f"eval.num_envs={EPISODES}", f"eval.seed={SEED}", "eval.gif=false"]
     proc = run_cli("flock_torchrl.evaluate", "checkpoint=pretrained:static_maddpg", "env=static", *common,
                    f"hydra.run.dir={tmp_path / 'ok'}")
-    assert as_reference(json.loads(proc.stdout.strip().splitlines()[-1])) == pytest.approx(
-        REFERENCE["static_maddpg"], rel=1e-5, abs=1e-6)
+    assert matches_reference(json.loads(proc.stdout.strip().splitlines()[-1]), REFERENCE["static_maddpg"])
     proc = run_cli("flock_torchrl.evaluate", "checkpoint=pretrained:free_per_maddpg", "env=static", *common,
                    f"hydra.run.dir={tmp_path / 'refused'}", check=False)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
