@@ -19,6 +19,10 @@ __all__ = ["Array", "array_ops", "SLOT_BITS", "SLOT_MASK"]
 Array = Any  # np.ndarray on CPU, torch.Tensor elsewhere
 SLOT_BITS = 32
 SLOT_MASK = (1 << SLOT_BITS) - 1
+# A fence of every 64th key of 1e6 keys is 125 KB (it stays in cache where the 8 MB array does not),
+# and 64 keys are 8 cache lines: a search is a cached one in the fence, then 6 probes in one block.
+FENCE_STRIDE = 64
+_PAD_KEY = np.iinfo(np.int64).max  # above every key (priorities are finite)
 
 _NUMPY_DTYPES = {torch.float32: np.float32, torch.float64: np.float64}
 
@@ -99,15 +103,43 @@ class _NumpyOps:
         return np.searchsorted(values, queries, side="right" if right else "left")
 
     @staticmethod
-    def search_large(values: np.ndarray, queries: np.ndarray) -> np.ndarray:
-        # torch's search is faster than NumPy's on a large, cache-missing array (zero-copy views).
-        return torch.searchsorted(torch.from_numpy(values), torch.from_numpy(queries)).numpy()
+    def padded(size: int) -> np.ndarray:
+        """Room for ``size`` keys in whole fence blocks (at least one pad key), padding filled in."""
+        padded = np.empty((size // FENCE_STRIDE + 1) * FENCE_STRIDE, dtype=np.int64)
+        padded[size:] = _PAD_KEY
+        return padded
 
     @staticmethod
-    def count_less(values: np.ndarray, queries: np.ndarray) -> np.ndarray:
-        """For each sorted query, how many sorted values are strictly smaller (a stable merge)."""
-        order = np.argsort(np.concatenate([queries, values]), kind="stable")
-        return np.flatnonzero(order < queries.size) - np.arange(queries.size)
+    def fence(padded: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`padded` keys (filled in) and the last key of each block."""
+        return padded, padded[FENCE_STRIDE - 1 :: FENCE_STRIDE].copy()
+
+    def fenced(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Sorted ``values`` in :meth:`padded` room, and each block's last key."""
+        padded = self.padded(values.size)
+        padded[: values.size] = values
+        return self.fence(padded)
+
+    @staticmethod
+    def search_fenced(fenced: tuple[np.ndarray, np.ndarray], queries: np.ndarray) -> np.ndarray:
+        """``searchsorted(values, queries)`` (left) on :meth:`fenced` values.
+
+        A binary search of the whole array misses the cache at almost every step for 1e6 keys; the
+        fence finds the block (its last key is the first >= the query), then a branch-free binary
+        search over the block's first 63 keys finds the position.
+        """
+        padded, fence = fenced
+        position = np.searchsorted(fence, queries) * FENCE_STRIDE
+        step = FENCE_STRIDE // 2
+        while step:
+            position += (padded[position + (step - 1)] < queries) * step
+            step //= 2
+        return position
+
+    @staticmethod
+    def count_at_most(indices: np.ndarray, n: int) -> np.ndarray:
+        """For each ``i < n``, how many of ``indices`` (in ``[0, n]``) are ``<= i``."""
+        return np.bincount(indices, minlength=n + 1)[:n].cumsum()
 
     @staticmethod
     def concat(arrays: list[np.ndarray]) -> np.ndarray:
@@ -144,6 +176,10 @@ class _NumpyOps:
     @staticmethod
     def all(mask: np.ndarray) -> bool:
         return bool(mask.all())
+
+    @staticmethod
+    def any(mask: np.ndarray) -> bool:
+        return bool(mask.any())
 
 
 class _TorchOps:
@@ -204,13 +240,25 @@ class _TorchOps:
     def search(values: torch.Tensor, queries: torch.Tensor, right: bool = False) -> torch.Tensor:
         return torch.searchsorted(values, queries, right=right)
 
-    @staticmethod
-    def search_large(values: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
-        return torch.searchsorted(values, queries)
+    def padded(self, size: int) -> torch.Tensor:
+        return torch.empty(size, dtype=torch.int64, device=self.device)
 
     @staticmethod
-    def count_less(values: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
-        return torch.searchsorted(values, queries)
+    def fence(padded: torch.Tensor) -> tuple[torch.Tensor, None]:
+        # A GPU binary search hides its memory latency across threads: no fence needed.
+        return padded, None
+
+    @staticmethod
+    def fenced(values: torch.Tensor) -> tuple[torch.Tensor, None]:
+        return values, None
+
+    @staticmethod
+    def search_fenced(fenced: tuple[torch.Tensor, None], queries: torch.Tensor) -> torch.Tensor:
+        return torch.searchsorted(fenced[0], queries)
+
+    @staticmethod
+    def count_at_most(indices: torch.Tensor, n: int) -> torch.Tensor:
+        return torch.bincount(indices, minlength=n + 1)[:n].cumsum(0)
 
     @staticmethod
     def concat(arrays: list[torch.Tensor]) -> torch.Tensor:
@@ -244,6 +292,10 @@ class _TorchOps:
     @staticmethod
     def all(mask: torch.Tensor) -> bool:
         return bool(mask.all())
+
+    @staticmethod
+    def any(mask: torch.Tensor) -> bool:
+        return bool(mask.any())
 
 
 def array_ops(device: torch.device) -> _NumpyOps | _TorchOps:

@@ -2,15 +2,17 @@
 
 Rank-based replay needs, at sampling time, the storage slot at a given rank of the current
 priorities. Re-sorting all S priorities after every update costs O(S log S) (about 0.1 s for
-S = 1e6 on one core with torch), so the ranking is kept as a two-level sorted structure instead:
+S = 1e6 on one core with torch), so the ranking is kept as a stack of sorted levels instead:
 
-* ``base``: one sorted array of keys, rebuilt rarely. Keys removed since the rebuild stay in it
-  and are listed in ``dead`` (their sorted positions), so removing costs O(B log S), not O(S).
-* ``delta``: a small sorted array of the keys inserted since the rebuild.
+* the base: one sorted array of keys with a fence (every 64th key), rebuilt rarely;
+* patch levels over it, each a difference against the level below: ``dead``, the positions (in
+  the lower level) of the keys removed since the patch was last merged down, and ``delta``, the
+  sorted keys inserted since, with ``delta_live``, their positions in this level.
 
-The i-th smallest live key is found from the sorted positions of the dead keys and of the delta
-keys with a few binary searches per query. When ``delta`` plus ``dead`` outgrow
-``merge_threshold`` keys, both are merged into a new ``base`` in O(S) (no sort). Each key packs
+The i-th smallest key of a level is found from its ``dead`` and ``delta_live`` with two binary
+searches per query, then in the level below. A call rewrites only the small top patch; when it
+outgrows its threshold it is merged into the patch below (O(that patch)), and when all patches
+together outgrow ``merge_threshold`` they are merged into the base in O(S) (no sort). Each key packs
 the float32 bit pattern of a non-negative priority (monotone in the value) into the high 32 bits
 and the slot into the low 32 bits, so keys are unique and order by priority, ties by slot.
 
@@ -54,14 +56,222 @@ def key_priorities(keys: torch.Tensor) -> torch.Tensor:
     return (keys >> SLOT_BITS).to(torch.int32).view(torch.float32)
 
 
+def _place(ops, kept: Array, inserted: Array, at: Array, is_kept: Array) -> Array:
+    """``kept`` and ``inserted`` interleaved: ``inserted`` at positions ``at``, ``kept`` in the rest."""
+    merged = ops.uninitialized(len(is_kept))
+    merged[at] = inserted
+    merged[is_kept] = kept
+    return merged
+
+
+class _BaseLevel:
+    """The bottom of the stack: one sorted array of keys, searched through a cache-resident fence."""
+
+    def __init__(self, ops, keys: Array) -> None:
+        self._ops = ops
+        self.replace_all(keys)
+
+    def replace_all(self, keys: Array) -> None:
+        """Makes the sorted ``keys`` the content."""
+        self._set(self._ops.fenced(keys), len(keys))
+
+    def _set(self, fenced: tuple[Array, Array | None], size: int) -> None:
+        self._fenced = fenced
+        self.keys = fenced[0][:size]
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+    @property
+    def pending(self) -> int:
+        return 0
+
+    def keys_at(self, positions: Array) -> Array:
+        """The keys at (valid) ``positions``."""
+        return self.keys[positions]
+
+    def rank(self, keys: Array) -> Array:
+        """How many keys are smaller than each of the sorted ``keys``."""
+        return self._ops.search_fenced(self._fenced, keys)
+
+    def replace(self, removed: Array, inserted: Array, inserted_position: Array) -> None:
+        """Removes the keys at sorted ``removed`` positions, inserts ``inserted`` at their final positions.
+
+        One O(S) pass, no sort: the kept keys keep their order and the new ones go where told.
+        """
+        ops = self._ops
+        kept = self.keys
+        if len(removed):
+            alive = ops.ones_bool(len(kept))
+            alive[removed] = False
+            kept = kept[alive]
+        size = len(kept) + len(inserted)
+        padded = ops.padded(size)
+        is_kept = ops.ones_bool(size)
+        is_kept[inserted_position] = False
+        merged = padded[:size]
+        merged[inserted_position] = inserted
+        merged[is_kept] = kept
+        self._set(ops.fence(padded), size)
+
+    def merge(self) -> None:
+        """Nothing is pending at the base."""
+
+
+class _PatchLevel:
+    """The keys of the level below minus ``dead`` plus ``delta``, with ``delta``'s positions here.
+
+    Args:
+        lower (_BaseLevel or _PatchLevel): the level this patch applies to.
+        threshold (int): merged into ``lower`` once ``len(dead) + len(delta)`` exceeds it.
+    """
+
+    def __init__(self, ops, lower: _BaseLevel | _PatchLevel, threshold: int) -> None:
+        self._ops = ops
+        self.lower = lower
+        self.threshold = threshold
+        self.reset()
+
+    def reset(self) -> None:
+        ops = self._ops
+        self.dead = ops.empty()  # sorted positions in ``lower`` of the removed keys
+        self.delta = ops.empty()  # sorted inserted keys
+        self.delta_live = ops.empty()  # their positions in this level, sorted too
+        self._lower_before_dead: Array | None = None
+
+    def __len__(self) -> int:
+        return len(self.lower) - len(self.dead) + len(self.delta)
+
+    @property
+    def own_pending(self) -> int:
+        return len(self.dead) + len(self.delta)
+
+    @property
+    def pending(self) -> int:
+        return self.own_pending + self.lower.pending
+
+    def _dead_minus_rank(self) -> Array:
+        """``dead[i] - i``: a lower position p skips the dead keys whose entry is <= p."""
+        if self._lower_before_dead is None:
+            self._lower_before_dead = self.dead - self._ops.arange(len(self.dead))
+        return self._lower_before_dead
+
+    def locate(self, positions: Array) -> tuple[Array | None, Array | None, Array]:
+        """For each position: how many delta keys come before it, the nearest delta key at or after
+        it (``None``, ``None`` without delta keys; it is a delta key if its position matches), and
+        its lower position (meaningless for a delta key)."""
+        ops = self._ops
+        lower_position, delta_before, nearest = positions, None, None
+        if len(self.delta_live):
+            delta_before = ops.search(self.delta_live, positions)
+            nearest = delta_before.clip(max=len(self.delta_live) - 1)
+            lower_position = positions - delta_before
+        if len(self.dead):
+            lower_position = lower_position + ops.search(self._dead_minus_rank(), lower_position, right=True)
+        return delta_before, nearest, lower_position
+
+    def keys_at(self, positions: Array) -> Array:
+        """The keys at (valid) ``positions``."""
+        _, nearest, lower_position = self.locate(positions)
+        if nearest is None:
+            return self.lower.keys_at(lower_position)
+        if not len(self.lower):
+            return self.delta[nearest]
+        hit = self.delta_live[nearest] == positions
+        from_lower = self.lower.keys_at(lower_position.clip(0, len(self.lower) - 1))
+        return self._ops.where(hit, self.delta[nearest], from_lower)
+
+    def _lower_rank(self, keys: Array) -> Array:
+        """How many keys of the level below, minus the dead ones, are smaller than each sorted key."""
+        lower_rank = self.lower.rank(keys)
+        if not len(self.dead):
+            return lower_rank
+        return lower_rank - self._ops.search(self.dead, lower_rank)
+
+    def rank(self, keys: Array) -> Array:
+        """How many keys are smaller than each of the sorted ``keys``."""
+        rank = self._lower_rank(keys)
+        if len(self.delta):
+            rank = rank + self._ops.search(self.delta, keys)
+        return rank
+
+    def replace(self, removed: Array, inserted: Array, inserted_position: Array | None = None) -> None:
+        """Removes the keys at sorted ``removed`` positions and inserts the sorted absent ``inserted``.
+
+        ``inserted_position`` (their positions once replaced) is found by search when not given.
+        """
+        if len(removed):
+            removed_before = self._remove(removed)
+            # The kept delta keys move down by the removed positions before them.
+            self.delta_live = self.delta_live - removed_before
+        if len(inserted):
+            self._insert(inserted, inserted_position)
+        self._lower_before_dead = None
+        if self.own_pending > self.threshold:
+            self.merge()
+
+    def _remove(self, removed: Array) -> Array:
+        """Removes the keys at ``removed``; returns, per kept delta key, the removed positions before it."""
+        ops = self._ops
+        count = len(self.delta)
+        delta_before, nearest, lower_position = self.locate(removed)
+        if nearest is not None:
+            removed_before = ops.count_at_most(delta_before, count)
+            hit = self.delta_live[nearest] == removed
+            if ops.any(hit):
+                is_kept = ops.ones_bool(count)
+                is_kept[nearest[hit]] = False
+                self.delta, self.delta_live = self.delta[is_kept], self.delta_live[is_kept]
+                removed_before = removed_before[is_kept]
+                lower_position = lower_position[~hit]
+        else:
+            removed_before = ops.empty()
+        if len(lower_position):
+            self.dead = ops.merge(self.dead, lower_position)
+        return removed_before
+
+    def _insert(self, inserted: Array, inserted_position: Array | None) -> None:
+        ops = self._ops
+        count = len(inserted)
+        delta_before = ops.search(self.delta, inserted)
+        if inserted_position is None:
+            inserted_position = self._lower_rank(inserted) + delta_before + ops.arange(count)
+        delta_live = self.delta_live
+        if len(self.delta):
+            # The kept delta keys move up by the inserted keys before them.
+            delta_live = delta_live + ops.count_at_most(delta_before, len(self.delta))
+        at = delta_before + ops.arange(count)
+        is_kept = ops.ones_bool(len(self.delta) + count)
+        is_kept[at] = False
+        self.delta = _place(ops, self.delta, inserted, at, is_kept)
+        self.delta_live = _place(ops, delta_live, inserted_position, at, is_kept)
+
+    def merge(self) -> None:
+        """Folds this patch into the level below."""
+        if self.own_pending:
+            self.lower.replace(self.dead, self.delta, self.delta_live)
+            self.reset()
+
+    def merge_all(self) -> None:
+        """Folds this patch and every one below it into the base."""
+        self.merge()
+        if isinstance(self.lower, _PatchLevel):
+            self.lower.merge_all()
+
+
 class RankIndex:
     """A sorted set of unique int64 keys with batched replacement and order-statistic lookup.
 
     Args:
-        merge_threshold (int): how many pending insertions plus removals are kept aside before they
-            are merged into the base array (an O(S) pass). Larger values make merges rarer and
-            every update and lookup slightly slower.
+        merge_threshold (int): how many pending insertions plus removals are kept aside (in all
+            patch levels) before they are merged into the base array (an O(S) pass). Larger values
+            make merges rarer and the rewrite of the lower patch slightly slower.
         device (torch.device or str, optional): where the arrays live. Defaults to CPU.
+        top_threshold (int, optional): with a value below ``merge_threshold``, a second, small
+            patch over the first: every call rewrites only it, and it is merged into the first once
+            it holds more than ``top_threshold`` keys. Defaults to ``None``: one patch (at S = 1e6
+            and batches of 1024 the second patch's extra binary searches per call cost more than
+            the smaller rewrites save, measured).
 
     Examples:
         >>> index = RankIndex(merge_threshold=4)
@@ -71,14 +281,34 @@ class RankIndex:
         tensor([ 5, 10, 30, 40])
     """
 
-    def __init__(self, merge_threshold: int, device: torch.device | str | None = None) -> None:
+    def __init__(
+        self,
+        merge_threshold: int,
+        device: torch.device | str | None = None,
+        top_threshold: int | None = None,
+    ) -> None:
         if merge_threshold < 1:
             raise ValueError(f"merge_threshold must be >= 1, got merge_threshold={merge_threshold}")
+        if top_threshold is None:
+            top_threshold = merge_threshold
+        if top_threshold < 1:
+            raise ValueError(f"top_threshold must be >= 1, got top_threshold={top_threshold}")
         self.merge_threshold = int(merge_threshold)
+        self.top_threshold = int(top_threshold)
         self._device = torch.device("cpu") if device is None else torch.device(device)
-        self._ops = array_ops(self._device)
-        self._base = self._ops.empty()
-        self._reset_pending()
+        self._build(array_ops(self._device).empty())
+
+    def _build(self, sorted_keys: Array) -> None:
+        ops = self._ops = array_ops(self._device)
+        self._base = _BaseLevel(ops, sorted_keys)
+        if self.top_threshold < self.merge_threshold:
+            middle = _PatchLevel(ops, self._base, self.merge_threshold - self.top_threshold)
+            self._top = _PatchLevel(ops, middle, self.top_threshold)
+        else:
+            self._top = _PatchLevel(ops, self._base, self.merge_threshold)
+        # Positions and keys of the last remembered lookup, sorted: a replay loop usually updates the
+        # keys it just sampled, and positions stay valid until the next replacement.
+        self._recent: tuple[Array, Array] | None = None
 
     @property
     def device(self) -> torch.device:
@@ -89,38 +319,31 @@ class RankIndex:
         """Moves the arrays to ``device`` (in place) and returns ``self``."""
         keys = self.keys()
         self._device = torch.device(device)
-        self._ops = array_ops(self._device)
-        self._base = self._ops.array(keys.to(self._device))
-        self._reset_pending()
+        self._build(array_ops(self._device).array(keys.to(self._device)))
         return self
 
     def __len__(self) -> int:
-        return len(self._base) - len(self._dead) + len(self._delta)
+        return len(self._top)
 
     @property
     def pending(self) -> int:
         """Insertions plus removals not yet merged into the base array."""
-        return len(self._dead) + len(self._delta)
+        return self._top.pending
 
     def rebuild(self, keys: torch.Tensor) -> None:
         """Replaces the content by ``keys`` (unique, any order) with one sort."""
-        self._base = self._ops.sort(self._ops.array(keys))
-        self._reset_pending()
-
-    def _reset_pending(self) -> None:
         ops = self._ops
-        self._dead = ops.empty()  # sorted positions in base of the removed keys
-        self._delta = ops.empty()  # sorted inserted keys
-        self._delta_base_position = ops.empty()  # searchsorted(base, delta), sorted too
-        self._lookup: tuple[Array, Array] | None = None
-        # Sorted base positions and keys of the last lookup: a replay loop usually updates the
-        # keys it just sampled, and base positions only change at a merge or rebuild.
-        self._recent: tuple[Array, Array] | None = None
+        self._build(ops.sort(ops.array(keys)))
 
     def keys(self) -> torch.Tensor:
         """All keys, ascending."""
         self.merge()
-        return self._ops.tensor(self._base)
+        return self._ops.tensor(self._base.keys)
+
+    def merge(self) -> None:
+        """Folds every pending insertion and removal into the base array (O(S), no sort)."""
+        self._top.merge_all()
+        self._recent = None
 
     def replace(self, removed: torch.Tensor | Array, inserted: torch.Tensor | Array) -> None:
         """Removes the present keys ``removed`` and inserts the absent keys ``inserted``.
@@ -128,109 +351,43 @@ class RankIndex:
         Both may be torch tensors or arrays of this index's backend (:func:`array_ops`).
         """
         ops = self._ops
-        if len(removed):
-            self._remove(ops.sort(ops.array(removed)))
-        if len(inserted):
-            self._add(ops.sort(ops.array(inserted)))
-        self._lookup = None
+        removed = ops.sort(ops.array(removed)) if len(removed) else ops.empty()
+        inserted = ops.sort(ops.array(inserted)) if len(inserted) else ops.empty()
+        removed_position = self._positions(removed) if len(removed) else removed
+        self._recent = None
+        self._top.replace(removed_position, inserted)
         if self.pending > self.merge_threshold:
-            self.merge()
+            self._top.merge_all()
 
-    def _remove(self, keys: Array) -> None:
-        ops = self._ops
-        in_base = keys
-        if len(self._delta):
-            position = ops.search(self._delta, keys).clip(max=len(self._delta) - 1)
-            in_delta = self._delta[position] == keys
-            in_base = keys[~in_delta]
-            delta_position = position[in_delta]
-            self._delta = ops.delete(self._delta, delta_position)
-            self._delta_base_position = ops.delete(self._delta_base_position, delta_position)
-        if len(in_base):
-            self._dead = ops.merge(self._dead, self._base_positions(in_base))
-
-    def _base_positions(self, keys: Array) -> Array:
-        """Positions of the sorted live base ``keys``, from the last lookup where possible."""
+    def _positions(self, keys: Array) -> Array:
+        """Positions of the sorted present ``keys``, from the last remembered lookup where possible."""
         ops = self._ops
         if self._recent is None:
-            return ops.search_large(self._base, keys)
+            return self._top.rank(keys)
         recent_position, recent_keys = self._recent
         nearest = ops.search(recent_keys, keys).clip(max=len(recent_keys) - 1)
-        found = recent_keys[nearest] == keys
         position = recent_position[nearest]
+        found = recent_keys[nearest] == keys
         if not ops.all(found):
             missing = ~found
-            position[missing] = ops.search_large(self._base, keys[missing])
+            position[missing] = self._top.rank(keys[missing])
         return position
-
-    def _add(self, keys: Array) -> None:
-        # Positions in ``base`` are monotone in the key, so the two arrays merge independently.
-        ops = self._ops
-        self._delta_base_position = ops.merge(self._delta_base_position, ops.search_large(self._base, keys))
-        self._delta = ops.merge(self._delta, keys)
-
-    def _lookup_tables(self) -> tuple[Array, Array]:
-        """(live position of every delta key, dead positions minus their own rank)."""
-        if self._lookup is None:
-            ops = self._ops
-            dead_before = ops.count_less(self._dead, self._delta_base_position)
-            delta_position = self._delta_base_position - dead_before + ops.arange(len(self._delta))
-            self._lookup = (delta_position, self._dead - ops.arange(len(self._dead)))
-        return self._lookup
 
     def keys_at(self, positions: torch.Tensor, remember: bool = False) -> torch.Tensor:
         """The keys at ``positions`` (0 = the smallest key) of the live set.
 
         Sorted (ascending or descending) ``positions`` are the fast case. With ``remember=True``
-        the base positions found are kept to speed up removing these keys next.
+        the positions are kept to speed up removing these keys next.
         """
         return self._ops.tensor(self.lookup(self._ops.array(positions), remember))
 
     def lookup(self, positions: Array, remember: bool = False) -> Array:
         """:meth:`keys_at` on arrays of this index's backend (:func:`array_ops`)."""
-        if not self.pending:
-            return self._from_base(positions, remember)
-        ops = self._ops
-        delta_position, live_before_dead = self._lookup_tables()
-        base_rank, from_delta, hit = positions, None, None
-        if len(delta_position):
-            delta_before = ops.search(delta_position, positions)
-            nearest = delta_before.clip(max=len(delta_position) - 1)
-            hit = delta_position[nearest] == positions
-            from_delta = self._delta[nearest]
-            base_rank = positions - delta_before
-        if not len(self._base):
-            return from_delta
-        if len(live_before_dead):
-            base_rank = base_rank + ops.search(live_before_dead, base_rank, right=True)
-        from_base = self._from_base(base_rank.clip(0, len(self._base) - 1), remember)
-        if from_delta is None:
-            return from_base
-        return ops.where(hit, from_delta, from_base)
-
-    def _from_base(self, base_position: Array, remember: bool) -> Array:
-        keys = self._base[base_position]
-        if remember and len(base_position):
-            # Base positions are monotone in the key: sorting them sorts the keys too.
-            position = self._ops.sort(base_position)
-            self._recent = (position, self._base[position])
+        keys = self._top.keys_at(positions)
+        if remember and len(positions):
+            # Positions are monotone in the key: sorting both keeps them paired.
+            self._recent = (self._ops.sort(positions), self._ops.sort(keys))
         return keys
-
-    def merge(self) -> None:
-        """Folds the pending insertions and removals into the base array (O(S), no sort)."""
-        if not self.pending:
-            return
-        ops = self._ops
-        delta_position, _ = self._lookup_tables()
-        live = ops.ones_bool(len(self._base))
-        live[self._dead] = False
-        from_base = ops.ones_bool(len(self))
-        from_base[delta_position] = False
-        merged = ops.uninitialized(len(self))
-        merged[delta_position] = self._delta
-        merged[from_base] = self._base[live]
-        self._base = merged
-        self._reset_pending()
 
     def __repr__(self) -> str:
         return (

@@ -465,36 +465,39 @@ class RankBasedSampler(Sampler):
             f"priority of shape {tuple(priority.shape)} does not match {count} indices"
         )
 
-    def _validated(self, index: torch.Tensor, priority: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _validated(
+        self, index: torch.Tensor, priority: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, float]:
+        """The valid indices (``-1`` skipped), their ``|priority|`` and its largest value."""
         if not index.numel():
-            return index, priority
+            return index, priority, 0.0
         low, high = torch.aminmax(index)
         if low.item() == _SKIPPED_INDEX:
             keep = index != _SKIPPED_INDEX
             index, priority = index[keep], priority[keep]
             if not index.numel():
-                return index, priority
+                return index, priority, 0.0
             low, high = torch.aminmax(index)
         low, high = low.item(), high.item()
         if low < 0 or high >= self._max_capacity:
             bad = low if low < 0 else high
             raise ValueError(f"index out of range [0, {self._max_capacity}): got index {bad}")
-        finite = torch.isfinite(priority)
-        if not bool(finite.all()):
-            bad = priority[~finite][0].item()
+        raw = priority.abs()
+        peak = raw.max().item()
+        if not math.isfinite(peak):  # max() propagates NaN: one reduction checks every value
+            bad = priority[~torch.isfinite(priority)][0].item()
             raise ValueError(f"priority must be finite, got priority={bad}")
         self._written_end = max(self._written_end, high + 1)
-        return index, priority
+        return index, raw, peak
 
-    def _write(self, index: torch.Tensor, priority: torch.Tensor, batches: bool = False) -> None:
-        """Stores ``|priority| + eps``; repeated indices keep one of their values (the last on CPU).
+    def _write(self, index: torch.Tensor, raw: torch.Tensor, peak: float, batches: bool = False) -> None:
+        """Stores ``raw + eps`` (``raw = |priority|``, largest ``peak``); repeated indices keep one of
+        their values (the last on CPU).
 
         With ``batches`` (rows of agent batches, flattened in agent order) the last value of a
         repeated index is kept on every device, as consecutive calls would.
         """
         self._allocate()
-        raw = priority.abs()
-        peak = raw.max().item()
         if self._max_priority is None or peak > self._max_priority:
             self._max_priority = float(peak)
         if batches:
@@ -574,11 +577,11 @@ class RankBasedSampler(Sampler):
     def _update(self, index: Any, priority: Any, storage: Storage | None, immediate: bool) -> None:
         self._follow(storage, index)
         index, batch_shape = self._flat_index(index, storage)
-        index, priority = self._validated(index, self._flat_priority(priority, batch_shape))
+        index, raw, peak = self._validated(index, self._flat_priority(priority, batch_shape))
         if not index.numel():
             return
         # A slot given several times keeps its last value, as consecutive updates would.
-        self._write(index, priority, batches=len(batch_shape) > 1)
+        self._write(index, raw, peak, batches=len(batch_shape) > 1)
         if immediate or self._rerank_every == 1:
             self._rank(self._unique_slots(index))
             return
