@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import torch
 
-__all__ = ["Array", "array_ops", "SLOT_BITS", "SLOT_MASK"]
+__all__ = ["Array", "ArrayOps", "array_ops", "SLOT_BITS", "SLOT_MASK", "FENCE_STRIDE"]
 
 Array = Any  # np.ndarray on CPU, torch.Tensor elsewhere
 SLOT_BITS = 32
@@ -298,6 +298,9 @@ class _TorchOps:
         return bool(mask.any())
 
 
-def array_ops(device: torch.device) -> _NumpyOps | _TorchOps:
+ArrayOps = _NumpyOps | _TorchOps
+
+
+def array_ops(device: torch.device) -> ArrayOps:
     """The array primitives for ``device``: NumPy on CPU, torch elsewhere."""
     return _NumpyOps(device) if device.type == "cpu" else _TorchOps(device)

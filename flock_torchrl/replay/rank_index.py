@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import torch
 
-from flock_torchrl.replay._backend import SLOT_BITS, SLOT_MASK, Array, array_ops
+from flock_torchrl.replay._backend import SLOT_BITS, SLOT_MASK, Array, ArrayOps, array_ops
 
 __all__ = ["RankIndex", "make_keys", "key_slots", "key_priorities", "MAX_SLOTS"]
 
@@ -56,7 +56,7 @@ def key_priorities(keys: torch.Tensor) -> torch.Tensor:
     return (keys >> SLOT_BITS).to(torch.int32).view(torch.float32)
 
 
-def _place(ops, kept: Array, inserted: Array, at: Array, is_kept: Array) -> Array:
+def _place(ops: ArrayOps, kept: Array, inserted: Array, at: Array, is_kept: Array) -> Array:
     """``kept`` and ``inserted`` interleaved: ``inserted`` at positions ``at``, ``kept`` in the rest."""
     merged = ops.uninitialized(len(is_kept))
     merged[at] = inserted
@@ -67,7 +67,7 @@ def _place(ops, kept: Array, inserted: Array, at: Array, is_kept: Array) -> Arra
 class _BaseLevel:
     """The bottom of the stack: one sorted array of keys, searched through a cache-resident fence."""
 
-    def __init__(self, ops, keys: Array) -> None:
+    def __init__(self, ops: ArrayOps, keys: Array) -> None:
         self._ops = ops
         self.replace_all(keys)
 
@@ -126,7 +126,7 @@ class _PatchLevel:
         threshold (int): merged into ``lower`` once ``len(dead) + len(delta)`` exceeds it.
     """
 
-    def __init__(self, ops, lower: _BaseLevel | _PatchLevel, threshold: int) -> None:
+    def __init__(self, ops: ArrayOps, lower: _BaseLevel | _PatchLevel, threshold: int) -> None:
         self._ops = ops
         self.lower = lower
         self.threshold = threshold
