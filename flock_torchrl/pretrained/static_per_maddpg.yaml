@@ -1,6 +1,6 @@
 # training config of static_per_maddpg.pt; trained for 38000 episodes
-# command: flock-train algorithm=per_maddpg env=static seed=3
-seed: 3
+# command: flock-train seed=2
+seed: 2
 device: cpu
 resume: null
 checkpoint: null
@@ -8,8 +8,8 @@ policy: maddpg
 num_threads: 1
 experiment_name: per_maddpg_static
 env:
-  scenario: static
   num_envs: 100
+  scenario: static
   n_robots: 3
   n_obstacles: null
   dt: 0.1
@@ -57,7 +57,7 @@ env:
     cohesion_cap: 0.05
     w_speed: 0.0
     speed_limit: 2.0
-    obstacle_lookahead: 0.3
+    obstacle_lookahead: 0.5
 algorithm:
   name: per_maddpg
   gamma: 0.95
@@ -73,6 +73,7 @@ algorithm:
   actor_regularization: 0.01
   sample_per_agent: true
   parameter_sharing: false
+  update_mode: sequential
   noise:
     sigma_init: 1.0
     sigma_end: 0.05
@@ -100,19 +101,19 @@ replay:
     reduction: max
     normalize_by: batch
     rerank_every: 100
-    exact: false
 logger:
   backend: tensorboard
 train:
   episodes: 60000
   eval_every: 2000
-  eval_episodes: 100
-  eval_seed: 1000
-  checkpoint_every: 2000
-  keep_checkpoints: 30
-  save_buffer: false
-  save_best: true
+  eval_episodes: 1000
+  checkpoint_every: 5000
+  keep_checkpoints: 3
   figure_every: 10000
+  eval_seed: 1000
+  save_buffer: true
+  save_best: true
+  best_by: bar
   progress: false
 eval:
   episodes: 200

@@ -20,7 +20,7 @@ def options(group: str) -> list[str]:
 def test_groups_have_the_documented_options():
     # every file of a group is a selectable choice: no base files that `env=_base` could pick
     assert options("env") == ["dynamic", "free", "static"]
-    assert options("env/reward") == ["contact", "contact_dynamic", "paper", "tuned"]
+    assert options("env/reward") == ["contact", "paper", "tuned"]
     assert options("algorithm") == ["maddpg", "per_maddpg"]
     assert options("replay") == ["proportional", "rank", "uniform"]
     assert options("logger") == ["csv", "none", "tensorboard"]
@@ -76,7 +76,7 @@ def test_the_defaults_come_from_the_dataclasses(compose_config):
 def test_scenarios_default_to_their_shipped_reward(compose_config):
     rewards = {s: compose_config(f"env={s}").env.reward for s in ("free", "static", "dynamic")}
     assert (rewards["free"].collision_cost, rewards["free"].obstacle_lookahead) == (0.05, 0.0)
-    assert (rewards["static"].obstacle_collision_cost, rewards["static"].obstacle_lookahead) == (0.3, 0.3)
+    assert (rewards["static"].obstacle_collision_cost, rewards["static"].obstacle_lookahead) == (0.3, 0.5)
     assert (rewards["dynamic"].obstacle_collision_cost, rewards["dynamic"].obstacle_lookahead) == (0.3, 0.5)
     paper = compose_config("env/reward=paper").env.reward
     paper_values = (paper.w_separation, paper.separation_margin, paper.cohesion_cap, paper.obstacle_lookahead)

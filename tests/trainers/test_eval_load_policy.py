@@ -27,7 +27,7 @@ def test_a_v1_config_without_obstacle_order_is_migrated_to_the_index_layout(tmp_
 
 
 def test_migration_keeps_an_explicit_order():
-    payload = v1_payload("static_per_maddpg")
+    payload = v1_payload("dynamic_per_maddpg")
     assert payload["config"]["env"]["obstacle_order"] == "nearest"
     assert migrate(payload)["config"]["env"]["obstacle_order"] == "nearest"
     current = {"version": 2, "config": {"env": {}}}

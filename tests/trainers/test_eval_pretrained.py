@@ -20,11 +20,13 @@ KEYS = ("success", "ccbrr", "ccbro", "connectivity", "mdbrt", "mdbrr", "episode_
 # Computed with the code before checkpoints were migrated and flock-eval applied overrides on top of the checkpoint's
 # env (commit b3f5920), where the shipped policies loaded as format version 1 with FlockingConfig's old default
 # obstacle_order="index":  evaluate_checkpoint(f"pretrained:{name}", episodes=6, seed=123)  (torch 2.14.1, CPU).
+# static_per_maddpg was re-shipped later (the default recipe's seed 2, format version 2): its reference is that
+# policy's, computed the same way when it was shipped.
 REFERENCE = {
     "free_maddpg": (1.0, 0.0, 0.0, 1.0, 0.3190891, 0.1449168, 33.810062),
     "free_per_maddpg": (1.0, 0.1666667, 0.0, 1.0, 0.3235132, 0.1504553, 33.361355),
     "static_maddpg": (1.0, 0.0, 1.1666666, 1.0, 0.3218022, 0.1516983, 36.960941),
-    "static_per_maddpg": (1.0, 0.0, 1.0, 0.9722223, 0.3303671, 0.1592734, 25.027472),
+    "static_per_maddpg": (1.0, 0.0, 1.0, 1.0, 0.3422672, 0.148612, 33.816357),  # re-shipped; see below
     "dynamic_maddpg": (1.0, 0.0, 5.6666665, 1.0, 0.3229823, 0.1441329, 31.610861),
     "dynamic_per_maddpg": (1.0, 0.3333333, 2.1666667, 0.9388888, 0.3532403, 0.1480877, 11.658643),
 }
@@ -88,7 +90,7 @@ def test_overrides_apply_on_top_of_the_checkpoint_env(compose_config):
     assert env_for().obstacle_order == "index" and env_for().reward.obstacle_collision_cost == 0.05
     short = env_for("env.max_steps=30")
     assert (short.max_steps, short.obstacle_order, short.reward) == (30, "index", env_for().reward)
-    moving = env_for("env=dynamic")  # the scenario changes, the checkpoint's reward stays (not contact_dynamic)
+    moving = env_for("env=dynamic")  # the scenario changes, the checkpoint's reward stays (not env/reward=contact)
     assert (moving.scenario, moving.reward, moving.obstacle_order) == ("dynamic", env_for().reward, "index")
     paper = env_for("env=dynamic", "env/reward=paper", "env.reward.w_goal=2")
     assert (paper.reward.separation_margin, paper.reward.cohesion_cap, paper.reward.w_goal) == (0.0, None, 2.0)
