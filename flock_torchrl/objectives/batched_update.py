@@ -29,6 +29,7 @@ from flock_torchrl.modules.critics import CentralizedCritic
 from flock_torchrl.modules.mlp import PerAgentMLP
 from flock_torchrl.objectives.maddpg import MADDPGLoss
 from flock_torchrl.objectives.optimizers import MADDPGOptimizers
+from flock_torchrl.objectives.stacked_mlp import StackedMLP, Workspace, linear
 
 __all__ = ["BatchedMADDPGUpdate", "RoundResult"]
 
@@ -69,8 +70,8 @@ class _StackedNetworks:
         agent_targets: list[list[torch.Tensor]],
         optimizers: list[torch.optim.Optimizer],
     ) -> None:
-        self.layers = list(mlp.network(0))
-        self.first_layer_size = 1 if self.layers[0].bias is None else 2  # parameters of the first (linear) layer
+        self.mlp = StackedMLP(list(mlp.network(0)))
+        self.first_layer_size = self.mlp.first_layer_size
         self.agent_params = agent_params
         self.agent_targets = agent_targets
         self.optimizers = optimizers
@@ -142,23 +143,12 @@ class _StackedNetworks:
 
     # ---------------------------------------------------------------- forward
     def forward(
-        self, inputs: torch.Tensor, params: Sequence[torch.Tensor], *, first_layer_output: torch.Tensor | None = None
+        self, inputs: torch.Tensor, params: Sequence[torch.Tensor], *, workspace: Workspace | None = None,
+        name: str = "",
     ) -> torch.Tensor:
-        """Agent ``n``'s network on ``inputs[n]`` for every ``n``: ``[N, B, in]`` to ``[N, B, out]``.
-
-        ``first_layer_output`` replaces the first (linear) layer's output, computed by the caller from ``inputs``.
-        """
-        index, out, layers = 0, inputs, self.layers
-        if first_layer_output is not None:
-            index, out, layers = self.first_layer_size, first_layer_output, layers[1:]
-        for layer in layers:
-            if isinstance(layer, nn.Linear):
-                bias = params[index + 1] if layer.bias is not None else None
-                out = _linear(out, params[index], bias)
-                index += 1 if bias is None else 2
-            else:
-                out = layer(out)
-        return out
+        """Agent ``n``'s network on ``inputs[n]`` for every ``n``: ``[N, B, in]`` to ``[N, B, out]`` (see
+        :meth:`StackedMLP.forward`)."""
+        return self.mlp.forward(inputs, params, workspace=workspace, name=name)[0]
 
     # -------------------------------------------------------------- optimizing
     def clip_(self, grads: list[torch.Tensor], max_norm: float | None) -> torch.Tensor:
@@ -266,6 +256,7 @@ class BatchedMADDPGUpdate:
             _targets(loss.value_network_params, loss.target_value_network_params, optimizers.critic_params),
             optimizers.critic,
         )
+        self._workspace = Workspace()  # the round's intermediate tensors, reused from round to round
         keys = loss.tensor_keys
         self._keys = {
             "observation": unravel_key(keys.observation),
@@ -276,11 +267,14 @@ class BatchedMADDPGUpdate:
             "priority_weight": unravel_key(keys.priority_weight),
         }
 
-    def step(self, batches: Sequence[TensorDictBase]) -> RoundResult:
+    def step(self, batches: Sequence[TensorDictBase] | TensorDictBase) -> RoundResult:
         """Steps every agent's critic, then every agent's actor; agent ``i`` learns from ``batches[i]``.
 
         Args:
-            batches: ``N`` sampled batches of ``K`` joint transitions each (the keys :class:`MADDPGLoss` reads).
+            batches: ``N`` sampled batches of ``K`` joint transitions each (the keys :class:`MADDPGLoss` reads),
+                as a sequence or as one TensorDict ``[N, K]`` (e.g. from
+                :func:`~flock_torchrl.replay.sample_per_agent`). The same batch object ``N`` times is one shared
+                sample: its target actions are computed once.
 
         Returns:
             The per-agent losses, ``|δ|`` and gradient norms of the round (see :class:`RoundResult`).
@@ -289,26 +283,38 @@ class BatchedMADDPGUpdate:
             raise ValueError(f"expected one batch per agent ({self.n_agents}), got {len(batches)}")
         self.actors.sync()
         self.critics.sync()
-        data = self._stack(batches)
-        value_loss, abs_td_error = self._critic_losses(data)
-        critic_grad_norm = self._step(self.critics, value_loss, self.optimizers.max_grad_norm)
-        actor_loss = self._actor_losses(data)
-        actor_grad_norm = self._step(self.actors, actor_loss, self.optimizers.max_grad_norm)
-        return RoundResult(value_loss.detach(), actor_loss.detach(), abs_td_error, critic_grad_norm, actor_grad_norm)
+        max_norm = self.optimizers.max_grad_norm
+        with torch.no_grad():  # the gradients are written out (StackedMLP.backward): no graph to record
+            data = self._stack(batches)
+            value_loss, abs_td_error, critic_grads = self._critic_losses(data)
+            critic_grad_norm = self._step(self.critics, critic_grads, max_norm)
+            actor_loss, actor_grads = self._actor_losses(data)
+            actor_grad_norm = self._step(self.actors, actor_grads, max_norm)
+        return RoundResult(value_loss, actor_loss, abs_td_error, critic_grad_norm, actor_grad_norm)
 
     # ----------------------------------------------------------------- losses
-    def _stack(self, batches: Sequence[TensorDictBase]) -> dict[str, torch.Tensor | None]:
-        data: dict[str, torch.Tensor | None] = {
-            name: torch.stack([batch.get(key) for batch in batches])
-            for name, key in self._keys.items() if name != "priority_weight"
-        }
+    def _stack(self, batches: Sequence[TensorDictBase] | TensorDictBase) -> dict[str, torch.Tensor | None]:
+        shared = not isinstance(batches, TensorDictBase) and all(batch is batches[0] for batch in batches)
+        data: dict[str, torch.Tensor | None] = {}
+        for name, key in self._keys.items():
+            if name == "priority_weight":
+                continue
+            if isinstance(batches, TensorDictBase):
+                data[name] = batches.get(key)
+            elif shared:
+                data[name] = batches[0].get(key).expand(self.n_agents, *batches[0].get(key).shape)
+            else:
+                data[name] = torch.stack([batch.get(key) for batch in batches])
         data["priority_weight"] = self._priority_weight(batches)
+        data["shared"] = shared
         return data
 
-    def _priority_weight(self, batches: Sequence[TensorDictBase]) -> torch.Tensor | None:
+    def _priority_weight(self, batches: Sequence[TensorDictBase] | TensorDictBase) -> torch.Tensor | None:
         mode, key = self.loss.use_prioritized_weights, self._keys["priority_weight"]
         if not mode:
             return None
+        if isinstance(batches, TensorDictBase):
+            batches = batches.unbind(0)
         weights = [batch.get(key, None) for batch in batches]
         if any(w is None for w in weights):
             if mode is True:
@@ -319,72 +325,115 @@ class BatchedMADDPGUpdate:
             raise ValueError(f"{key!r} must hold one weight per transition ({k}), got {[w.numel() for w in weights]}")
         return torch.stack([w.reshape(k) for w in weights])
 
-    def _critic_losses(self, data: dict[str, torch.Tensor | None]) -> tuple[torch.Tensor, torch.Tensor]:
-        """Critic losses ``[N]`` (with grad to the stacked critic leaves) and ``|δ|`` ``[N, K]``."""
+    def _critic_losses(self, data: dict) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
+        """Critic losses ``[N]``, ``|δ|`` ``[N, K]`` and the losses' gradients for the stacked critic parameters."""
         next_obs = data["next_observation"]  # [N(batch), K, N(agent), obs]
-        with torch.no_grad():
-            next_action = self._target_actions(next_obs)
-            next_q = self.critics.forward(self.critic.joint_input(next_obs, next_action), self.critics.targets)
-            reward = _own(data["reward"])  # agent i's reward in batch i: [N, K, 1]
-            terminated = data["terminated"]
-            if terminated.dtype != torch.bool:
-                terminated = terminated.bool()
-            if terminated.ndim == reward.ndim + 1:  # per-agent flags [N, K, N, 1]
-                terminated = _own(terminated)
-            target = torch.add(reward, next_q.masked_fill(terminated, 0.0), alpha=self.loss.gamma)
-        self._critic_leaves = [p.detach().requires_grad_() for p in self.critics.params]
-        data["joint"] = joint = self.critic.joint_input(data["observation"], data["action"])
-        delta = (self.critics.forward(joint, self._critic_leaves) - target).squeeze(-1)  # [N, K]
-        squared = delta.square()
+        next_action = self._target_actions(next_obs, shared=data["shared"])
+        next_joint = self._joint("next_joint", next_obs, next_action)
+        next_q = self.critics.forward(next_joint, self.critics.targets, workspace=self._workspace, name="target_critic")
+        reward = _own(data["reward"])  # agent i's reward in batch i: [N, K, 1]
+        terminated = data["terminated"]
+        if terminated.dtype != torch.bool:
+            terminated = terminated.bool()
+        if terminated.ndim == reward.ndim + 1:  # per-agent flags [N, K, N, 1]
+            terminated = _own(terminated)
+        target = torch.add(reward, next_q.masked_fill(terminated, 0.0), alpha=self.loss.gamma)
+        data["joint"] = joint = self._joint("joint", data["observation"], data["action"])
+        q, trace = self.critics.mlp.forward(joint, self.critics.params, workspace=self._workspace, name="critic")
+        delta = q - target  # [N, K, 1]
         weight = data["priority_weight"]
-        loss = squared.mean(-1) if weight is None else (weight.to(squared.dtype) * squared).mean(-1)
-        return loss, delta.detach().abs()
+        k = delta.shape[1]
+        if weight is None:
+            loss = delta.square().mean((1, 2))
+            grad_q = delta * (2.0 / k)
+        else:
+            weight = weight.to(delta.dtype).unsqueeze(-1)
+            loss = (weight * delta.square()).mean((1, 2))
+            grad_q = weight * delta * (2.0 / k)  # d/dδ of mean_k w_k δ_k²
+        grads, _ = self.critics.mlp.backward(trace, grad_q, workspace=self._workspace, name="critic_grad")
+        return loss, delta.squeeze(-1).abs(), grads
 
-    def _target_actions(self, next_obs: torch.Tensor) -> torch.Tensor:
+    def _joint(self, name: str, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """:meth:`CentralizedCritic.joint_input` ``[N, K, N * (obs + act)]``, written into a workspace buffer."""
+        shape = (*observation.shape[:-1], observation.shape[-1] + action.shape[-1])
+        out = self._workspace.buffer(name, shape, observation)
+        torch.cat([observation, action], -1, out=out)
+        return out.flatten(-2)
+
+    def _target_actions(self, next_obs: torch.Tensor, *, shared: bool) -> torch.Tensor:
         """Target actions ``μ'_j(o'_j)`` of every agent ``j`` in every batch: ``[N(batch), K, N(agent), act]``.
 
         One stacked evaluation of the ``N`` target actors per batch: all batches in one would hold ``N²K`` hidden
-        rows, past what a CPU core's cache keeps, for no fewer operations.
+        rows, past what a CPU core's cache keeps, for no fewer operations. A shared sample is evaluated once.
         """
-        actions = [self._squash(self.actors.forward(obs.transpose(0, 1), self.actors.targets)) for obs in next_obs]
+        if shared:
+            action = self._squash(self._target_actor(next_obs[0]))
+            return action.transpose(0, 1).expand(self.n_agents, *action.transpose(0, 1).shape)
+        actions = [self._squash(self._target_actor(obs)) for obs in next_obs]
         return torch.stack(actions).transpose(1, 2)
+
+    def _target_actor(self, next_obs: torch.Tensor) -> torch.Tensor:
+        """Every target actor on its agent's observations of one batch: ``[K, N, obs]`` to ``[N, K, act]``."""
+        inputs = self._workspace.buffer("target_actor_input", (next_obs.shape[1], next_obs.shape[0], next_obs.shape[2]),
+                                        next_obs)
+        inputs.copy_(next_obs.transpose(0, 1))  # bmm reads a contiguous copy; this one is reused
+        return self.actors.forward(inputs, self.actors.targets, workspace=self._workspace, name="target_actor")
 
     def _squash(self, param: torch.Tensor) -> torch.Tensor:
         """Agent ``n``'s bounds on ``param[n]``, as :meth:`TanhBoundedActor.squash`, for ``[N, B, act]``."""
-        actor = self.actor
-        loc, scale = actor.loc.unsqueeze(1), actor.scale.unsqueeze(1)
-        if actor._symmetric:
-            return scale * torch.tanh(param)
-        return torch.clamp(torch.addcmul(loc, scale, torch.tanh(param)), actor.low.unsqueeze(1), actor.high.unsqueeze(1))
+        return self._squash_with_slope(param)[0]
 
-    def _actor_losses(self, data: dict[str, torch.Tensor | None]) -> torch.Tensor:
-        """Actor losses ``[N]`` through the stepped critics (detached), with grad to the stacked actor leaves.
+    def _squash_with_slope(self, param: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(squash(param), d squash / d param)``, elementwise, for ``[N, B, act]``."""
+        actor = self.actor
+        scale, tanh = actor.scale.unsqueeze(1), torch.tanh(param)
+        slope = scale * (1.0 - tanh.square())
+        if actor._symmetric:
+            return scale * tanh, slope
+        low, high = actor.low.unsqueeze(1), actor.high.unsqueeze(1)
+        unclamped = torch.addcmul(actor.loc.unsqueeze(1), scale, tanh)
+        inside = (unclamped >= low) & (unclamped <= high)  # clamp passes the gradient within its bounds
+        return torch.clamp(unclamped, low, high), slope * inside
+
+    def _actor_losses(self, data: dict) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """Actor losses ``[N]`` through the stepped critics and their gradients for the stacked actor parameters.
 
         Critic ``i`` reads the batch's joint input with only ``a_i`` replaced by ``μ_i(o_i)``. Its first layer is
         linear, so its output is computed as ``W x + b + W_i (μ_i(o_i) - a_i)`` with ``W_i`` the columns that read
         ``a_i``: the same value, and the gradient flows back through the ``[K, act]`` columns alone.
         """
         observation, action = data["observation"], data["action"]
-        self._actor_leaves = [p.detach().requires_grad_() for p in self.actors.params]
-        param = self.actors.forward(_own(observation), self._actor_leaves)  # [N, K, act]
-        critic_params = [p.detach() for p in self.critics.params]
+        workspace = self._workspace
+        param, actor_trace = self.actors.mlp.forward(  # [N, K, act]
+            _own(observation), self.actors.params, workspace=workspace, name="actor"
+        )
+        critic_params = self.critics.params
         weight, bias = critic_params[0], critic_params[1] if self.critics.first_layer_size == 2 else None
         n, obs_dim = self.n_agents, self.critic.observation_dim
         # [N, hidden, N, obs + act] -> agent n's action columns of critic n: [N, hidden, act]
         own_columns = weight.view(n, weight.shape[1], n, -1).diagonal(dim1=0, dim2=2).permute(2, 0, 1)[..., obs_dim:]
-        change = self._squash(param) - _own(action)
-        first = _linear(data["joint"], weight, bias) + torch.bmm(change, own_columns.transpose(1, 2))
-        q = self.critics.forward(data["joint"], critic_params, first_layer_output=first)
+        squashed, slope = self._squash_with_slope(param)
+        change = squashed - _own(action)
+        first = workspace.buffer("actor_first", (*change.shape[:-1], weight.shape[1]), change)
+        linear(data["joint"], weight, bias, out=first).baddbmm_(change, own_columns.transpose(1, 2))
+        q, critic_trace = self.critics.mlp.forward(
+            data["joint"], critic_params, first_layer_output=first, workspace=workspace, name="actor_critic"
+        )
+        k = q.shape[1]
         loss = -q.mean((1, 2))
+        _, grad_first = self.critics.mlp.backward(
+            critic_trace, torch.full_like(q, -1.0 / (k * q.shape[2])), param_grads=False, input_grad=True,
+            workspace=workspace, name="actor_critic_grad",
+        )
+        grad_param = torch.bmm(grad_first, own_columns) * slope
         regularization = self.loss.actor_regularization
         if regularization:
             loss = loss + regularization * param.square().mean((1, 2))
-        return loss
+            grad_param = grad_param + param * (2.0 * regularization / (k * param.shape[2]))
+        grads, _ = self.actors.mlp.backward(actor_trace, grad_param, workspace=workspace, name="actor_grad")
+        return loss, grads
 
-    def _step(self, networks: _StackedNetworks, loss: torch.Tensor, max_norm: float | None) -> torch.Tensor:
-        leaves = self._critic_leaves if networks is self.critics else self._actor_leaves
-        # autograd returns the weights' gradients transposed (bmm reads W^T); fused Adam needs the params' layout
-        grads = [g.contiguous() for g in torch.autograd.grad(loss.sum(), leaves)]
+    def _step(self, networks: _StackedNetworks, grads: list[torch.Tensor], max_norm: float | None) -> torch.Tensor:
         norms = networks.clip_(grads, max_norm)
         networks.adam_step(grads)
         return norms
@@ -394,13 +443,6 @@ def _own(tensor: torch.Tensor) -> torch.Tensor:
     """``tensor[n, :, n]`` for every ``n`` (agent ``n``'s entries of batch ``n``), as a view: ``[N, K, N, *F]`` to
     ``[N, K, *F]``."""
     return tensor.diagonal(dim1=0, dim2=2).movedim(-1, 0)
-
-
-def _linear(inputs: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
-    """``inputs[n] @ weight[n].T + bias[n]`` for every agent ``n``: ``[N, B, in]`` to ``[N, B, out]``."""
-    if bias is None:
-        return torch.bmm(inputs, weight.transpose(1, 2))
-    return torch.baddbmm(bias.unsqueeze(1), inputs, weight.transpose(1, 2))
 
 
 def _targets(
