@@ -314,7 +314,10 @@ class BatchedMADDPGUpdate:
         if not mode:
             return None
         if isinstance(batches, TensorDictBase):
-            batches = batches.unbind(0)
+            weight = batches.get(key, None)
+            if weight is None and mode is True:
+                raise KeyError(f"use_prioritized_weights=True but the batches have no {key!r}")
+            return None if weight is None else weight.reshape(batches.shape[:2])
         weights = [batch.get(key, None) for batch in batches]
         if any(w is None for w in weights):
             if mode is True:

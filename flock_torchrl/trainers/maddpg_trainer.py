@@ -22,6 +22,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from flock_torchrl.envs import REWARD_TERM_KEYS
 from flock_torchrl.metrics import QualityBar, episode_metrics
 from flock_torchrl.objectives import ForeachSoftUpdate
+from flock_torchrl.replay import RankBasedSampler, sample_per_agent
 from flock_torchrl.trainers.builders import (
     TRANSITION_KEYS,
     lr_scale,
@@ -205,21 +206,34 @@ class MADDPGTrainer:
 
     def _batched_agent_updates(self) -> torch.Tensor:
         """All N batches, one stacked critic and actor pass, then the N priority updates. Stats ``[N, 6]``."""
-        n = self.loss.n_agents
         with self.timer("replay_sample"):
-            if self.cfg.algorithm.sample_per_agent:
-                batches = [self.buffer.sample() for _ in range(n)]
-            else:
-                batches = [self.buffer.sample()] * n
+            batches, indices = self._sample_round()
         with self.timer("update"):
             result = self.batched_update.step(batches)
         if self.cfg.replay.prioritized:
             with self.timer("replay_priority"):
-                for batch, abs_td_error in zip(batches, result.abs_td_error, strict=True):
-                    self.buffer.update_priority(batch["index"], abs_td_error)
+                for index, abs_td_error in zip(indices, result.abs_td_error, strict=True):
+                    self.buffer.update_priority(index, abs_td_error)
         td = result.abs_td_error
         return torch.stack([result.value_loss, result.actor_loss, td.mean(-1), td.amax(-1),
                             result.critic_grad_norm, result.actor_grad_norm], dim=-1)
+
+    def _sample_round(self) -> tuple[TensorDictBase | list[TensorDictBase], list[torch.Tensor]]:
+        """The batched round's N batches and their storage indices, all drawn before any priority update.
+
+        A rank-based sampler draws them in one call (:func:`~flock_torchrl.replay.sample_per_agent`, one gather
+        of the storage for the N batches): row i is what the round's i-th ``buffer.sample()`` returns, since no
+        priority changes in between either way. Other samplers are called once per robot.
+        """
+        n = self.loss.n_agents
+        if not self.cfg.algorithm.sample_per_agent:
+            batch = self.buffer.sample()
+            return [batch] * n, [batch["index"]] * n
+        if isinstance(self.buffer.sampler, RankBasedSampler):
+            batches = sample_per_agent(self.buffer, n)
+            return batches, list(batches["index"].unbind(0))
+        batches = [self.buffer.sample() for _ in range(n)]
+        return batches, [batch["index"] for batch in batches]
 
     def _drain_round_stats(self) -> dict[str, float]:
         if not self._round_stats:
