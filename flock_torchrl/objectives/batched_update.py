@@ -428,7 +428,9 @@ class BatchedMADDPGUpdate:
             critic_trace, torch.full_like(q, -1.0 / (k * q.shape[2])), param_grads=False, input_grad=True,
             workspace=workspace, name="actor_critic_grad",
         )
-        grad_param = torch.bmm(grad_first, own_columns) * slope
+        # as (W_i^T g^T)^T: a product with 2 output columns is ~5x slower on this layout
+        grad_param = torch.bmm(own_columns.transpose(1, 2).contiguous(), grad_first.transpose(1, 2)).transpose(1, 2)
+        grad_param = grad_param * slope
         regularization = self.loss.actor_regularization
         if regularization:
             loss = loss + regularization * param.square().mean((1, 2))

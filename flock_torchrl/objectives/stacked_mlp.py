@@ -31,6 +31,9 @@ _DERIVATIVES: dict[type[nn.Module], Callable[[torch.Tensor, torch.Tensor, torch.
     nn.ELU: lambda grad, _, out, layer: torch.ops.aten.elu_backward(grad, layer.alpha, 1.0, 1.0, True, out),
     nn.Identity: lambda grad, _, __, ___: grad,
 }
+# MKL's batched gemm is slow for products with a few output columns (1.7x at [1024, 64] @ [64, 2]); such layers
+# are computed transposed
+_NARROW_OUTPUT = 8
 # the layers whose derivative reads their output alone, and that may therefore overwrite their input
 _IN_PLACE: dict[type[nn.Module], Callable[[torch.Tensor], torch.Tensor]] = {
     nn.ReLU: torch.relu_, nn.Tanh: torch.tanh_,
@@ -191,7 +194,15 @@ class StackedMLP:
 def linear(
     inputs: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, *, out: torch.Tensor | None = None
 ) -> torch.Tensor:
-    """``inputs[n] @ weight[n].T + bias[n]`` for every agent ``n``: ``[N, B, in]`` to ``[N, B, out]``."""
+    """``inputs[n] @ weight[n].T + bias[n]`` for every agent ``n``: ``[N, B, in]`` to ``[N, B, out]``.
+
+    A narrow layer (an action or a value head) is computed as ``(weight[n] @ inputs[n].T).T``, and its result is
+    then a transposed view (``out`` is ignored).
+    """
+    if weight.shape[1] <= _NARROW_OUTPUT:
+        if bias is None:
+            return torch.bmm(weight, inputs.transpose(1, 2)).transpose(1, 2)
+        return torch.baddbmm(bias.unsqueeze(2), weight, inputs.transpose(1, 2)).transpose(1, 2)
     if bias is None:
         return torch.bmm(inputs, weight.transpose(1, 2), out=out)
     return torch.baddbmm(bias.unsqueeze(1), inputs, weight.transpose(1, 2), out=out)
