@@ -170,3 +170,22 @@ def test_trainer_batched_and_sequential_updates_agree_with_uniform_replay(tmp_pa
     for key in state_seq:
         torch.testing.assert_close(state_seq[key], state_bat[key], **TOL, msg=key)
     assert trainers["batched"].batched_update is not None and trainers["sequential"].batched_update is None
+
+
+
+def test_stacked_batches_and_a_shared_batch_equal_sequential_rounds() -> None:
+    """One [N, K] TensorDict (as sample_per_agent returns) is N batches; N times the same batch is a shared sample."""
+    references = {"stacked": make_parts(), "shared": make_parts()}
+    parts = {"stacked": make_parts(), "shared": make_parts()}
+    updates = {name: BatchedMADDPGUpdate(p[0], p[1]) for name, p in parts.items()}
+    for round_ in range(ROUNDS):
+        batches = [make_batch(200 + 10 * round_ + agent) for agent in range(N)]
+        inputs = {"stacked": (batches, torch.stack(batches)), "shared": ([batches[0]] * N, [batches[0]] * N)}
+        for name, (sequential_batches, batched_input) in inputs.items():
+            expected = sequential_round(references[name][0], references[name][1], sequential_batches)
+            result = updates[name].step(batched_input)
+            for key, value in expected.items():
+                torch.testing.assert_close(getattr(result, key), value, **TOL, msg=f"{name} {key}")
+            references[name][2].step()
+            parts[name][2].step()
+            assert_same_state(references[name], parts[name])
