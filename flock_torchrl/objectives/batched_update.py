@@ -4,7 +4,9 @@ In Algorithm 1, agent ``i``'s critic and actor steps read only agent ``i``'s net
 (which change only at the soft update after the round) and agent ``i``'s batch. The ``N`` steps of a round are
 therefore independent, and :class:`BatchedMADDPGUpdate` runs them together: each layer's weights of the ``N``
 agents form one ``[N, out, in]`` tensor, every matrix product is a ``bmm`` over agents, and gradient-norm
-clipping and the Adam steps act on the stacked tensors. The arithmetic per agent is the sequential one.
+clipping and the Adam steps act on the stacked tensors. The arithmetic per agent is the sequential one; the
+gradients are written out (:class:`~flock_torchrl.objectives.stacked_mlp.StackedMLP`) rather than recorded by
+autograd, into buffers kept from round to round.
 
 The per-agent modules and optimizers stay the source of truth: their parameters, target parameters and Adam
 moments are kept as views into the stacked tensors (``tensor.data = stack[i]``), so checkpoints,
@@ -302,7 +304,8 @@ class BatchedMADDPGUpdate:
             if isinstance(batches, TensorDictBase):
                 data[name] = batches.get(key)
             elif shared:
-                data[name] = batches[0].get(key).expand(self.n_agents, *batches[0].get(key).shape)
+                value = batches[0].get(key)
+                data[name] = value.expand(self.n_agents, *value.shape)
             else:
                 data[name] = torch.stack([batch.get(key) for batch in batches])
         data["priority_weight"] = self._priority_weight(batches)
