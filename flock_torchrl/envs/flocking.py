@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import logging
+import math
 from typing import Any
 
 import numpy as np
@@ -11,8 +12,19 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from flock_torchrl.envs.config import FlockingConfig
-from flock_torchrl.envs.kernel import Topology, WorldState, geometry, make_stepper, observe
-from flock_torchrl.envs.perception import observation_dim, other_pair_index
+from flock_torchrl.envs.kernel import (
+    AutoCompile,
+    Stepper,
+    Topology,
+    WorldState,
+    cached_compiled_stepper,
+    can_compile,
+    geometry,
+    is_cached,
+    make_stepper,
+    observe,
+)
+from flock_torchrl.envs.perception import observation_dim, obstacle_pair_votes, other_pair_index
 from flock_torchrl.envs.render import draw_frame
 from flock_torchrl.envs.rewards import REWARD_TERM_KEYS
 from flock_torchrl.envs.spawn import draw_obstacles, draw_targets, start_positions
@@ -54,9 +66,14 @@ class FlockingEnv(EnvBase):
         device: torch device of every tensor.
         config: a :class:`FlockingConfig`; keyword ``overrides`` (e.g. ``n_robots=5``) replace its fields.
         validate_actions: raise on non-finite actions (one device sync per step).
-        compile_kernel: run the step's tensor kernel through ``torch.compile`` (faster after a one-off compile of
-            several seconds). Not TorchRL's ``compile=True``, which compiles the whole ``EnvBase.step`` and
-            breaks its graph at every TensorDict operation.
+        compile_kernel: run the step's tensor kernel through ``torch.compile`` (``True``), eagerly (``False``), or
+            decide (``None``, the default): with at least ``auto_compile.min_envs`` envs, where inductor can
+            build kernels, the env steps eagerly for ``auto_compile.after_steps`` steps and then switches to the
+            compiled kernel (at once if this process already compiled one of the same config and ``num_envs``).
+            The compile (10-35 s) is paid once per shape and process; a failed compile logs a warning and
+            stays eager. Not TorchRL's ``compile=True``, which compiles the whole ``EnvBase.step`` and breaks
+            its graph at every TensorDict operation.
+        auto_compile: the thresholds of ``compile_kernel=None`` (:class:`~flock_torchrl.envs.kernel.AutoCompile`).
         continuous_actions: accepted for drop-in use where ``VmasEnv(..., continuous_actions=True)`` was built;
             the actions are always continuous forces, so ``False`` raises ``ValueError``.
 
@@ -86,8 +103,9 @@ class FlockingEnv(EnvBase):
         device: torch.device | str = "cpu",
         config: FlockingConfig | None = None,
         validate_actions: bool = True,
-        compile_kernel: bool = False,
+        compile_kernel: bool | None = None,
         continuous_actions: bool = True,
+        auto_compile: AutoCompile | None = None,
         **overrides: Any,
     ) -> None:
         if not isinstance(num_envs, int) or num_envs < 1:
@@ -105,14 +123,17 @@ class FlockingEnv(EnvBase):
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.num_envs = num_envs
         self.n_robots = self.config.n_robots
+        self._env_batch, self._agent_batch = torch.Size([num_envs]), torch.Size([num_envs, self.n_robots])
         self.n_obstacles = self.config.num_obstacles
         self.validate_actions = validate_actions
         self._dtype = torch.get_default_dtype()
         not_self = ~torch.eye(self.n_robots, dtype=torch.bool, device=self.device).unsqueeze(-1)
-        self._topology = Topology(other_pair_index(self.n_robots, self.device), not_self, not_self.to(self._dtype))
-        # torch.compile fuses the step's few hundred small ops: ~5x faster at 1 env, ~1.6x at 1024 (bench_env.py),
-        # for a one-off compile of about 10 s per (num_envs, n_robots, n_obstacles, scenario).
-        self._stepper = make_stepper(self._topology, self.config, compile=compile_kernel)
+        self._topology = Topology(other_pair_index(self.n_robots, self.device), not_self, not_self.to(self._dtype),
+                                  obstacle_pair_votes(self.n_obstacles, self.device, self._dtype))
+        self._stepper = self._compiled_stepper() if compile_kernel else make_stepper(self._topology, self.config)
+        self._compile_at_step = None if compile_kernel is not None else self._auto_compile_step(
+            auto_compile or AutoCompile())
+        self._kernel_steps = 0
         self._starts = start_positions(self.config, self.device, self._dtype)
         self._make_specs()
         self._allocate_state()
@@ -230,10 +251,9 @@ class FlockingEnv(EnvBase):
         if not self._started:
             raise RuntimeError("call reset() before step(): FlockingEnv has no episode to step yet")
         action = tensordict.get(("agents", "action"))
-        self._check_action(action)
-        self._pos, self._vel, obstacle_pos, obstacle_vel, observation, reward, self._info = self._stepper(
-            self._pos, self._vel, self._obstacle_pos, self._obstacle_vel, self._target,
-            self._bounded_action(action).permute(1, 2, 0),
+        largest = self._check_action(action)
+        self._pos, self._vel, obstacle_pos, obstacle_vel, observation, reward, self._info = self._run_kernel(
+            self._bounded_action(action, largest).permute(1, 2, 0)
         )
         if self.config.dynamic_obstacles and self.n_obstacles:
             self._obstacle_pos, self._obstacle_vel = obstacle_pos, obstacle_vel
@@ -241,6 +261,30 @@ class FlockingEnv(EnvBase):
         self._steps = self._steps + 1
         truncated = self._steps >= self.config.max_steps
         return self._output(observation, torch.zeros_like(truncated), truncated, reward=reward)
+
+    # ------------------------------------------------------------------ the step kernel
+    def _compiled_stepper(self) -> Stepper:
+        return cached_compiled_stepper(self._topology, self.config, self.num_envs, self.device, self._dtype)
+
+    def _auto_compile_step(self, policy: AutoCompile) -> int | None:
+        """The kernel step after which ``compile_kernel=None`` compiles, or ``None`` if it never does."""
+        if self.num_envs < policy.min_envs or not can_compile(self.device):
+            return None
+        return 0 if is_cached(self.config, self.num_envs, self.device, self._dtype) else policy.after_steps
+
+    def _run_kernel(self, force: torch.Tensor) -> tuple:
+        state = (self._pos, self._vel, self._obstacle_pos, self._obstacle_vel, self._target, force)
+        self._kernel_steps += 1
+        if self._compile_at_step is not None and self._kernel_steps > self._compile_at_step:
+            self._compile_at_step = None
+            try:
+                result = self._compiled_stepper()(*state)
+            except Exception as error:  # noqa: BLE001 - a failed compile must not end a run: eager computes the same
+                logger.warning("torch.compile of the step kernel failed (%s); FlockingEnv stays eager", error)
+            else:
+                self._stepper = self._compiled_stepper()
+                return result
+        return self._stepper(*state)
 
     # ------------------------------------------------------------------ helpers
     def _world(self) -> WorldState:
@@ -250,11 +294,16 @@ class FlockingEnv(EnvBase):
         world = self._world()
         return observe(world, geometry(world), self._topology, self.config)
 
-    def _check_action(self, action: torch.Tensor) -> None:
+    def _check_action(self, action: torch.Tensor) -> float | None:
+        """Raises on a wrong shape, or (with ``validate_actions``) a NaN or inf; returns ``max |action|`` when
+        validated (the one device sync of the step), else ``None``."""
         expected = (self.num_envs, self.n_robots, 2)
         if tuple(action.shape) != expected:
             raise ValueError(f"action ('agents', 'action') must have shape {list(expected)}, got {list(action.shape)}")
-        if self.validate_actions and not bool(torch.isfinite(action).all()):
+        if not self.validate_actions:
+            return None
+        largest = float(action.abs().max())  # NaN propagates through max, inf stays inf
+        if not math.isfinite(largest):
             bad = ~torch.isfinite(action)
             env, robot, coord = bad.nonzero()[0].tolist()
             envs = bad.flatten(1).any(1).nonzero().squeeze(-1).tolist()
@@ -262,18 +311,22 @@ class FlockingEnv(EnvBase):
                 f"non-finite (NaN or inf) action {action[env, robot, coord].item()} for robot {robot} "
                 f"in env {env}; affected env(s) {envs}"
             )
+        return largest
 
-    def _bounded_action(self, action: torch.Tensor) -> torch.Tensor:
+    def _bounded_action(self, action: torch.Tensor, largest: float | None = None) -> torch.Tensor:
         """The action in the simulator's dtype, each force scaled down along its direction into the box.
 
         Forces whose largest coordinate exceeds ``F`` are divided by ``max|coordinate| / F`` before the cast, so
         no value overflows the simulator's dtype (a float64 ``1e39``) and the norm clip never overflows
         (a float32 ``3e38``). In-box forces are divided by exactly 1 and pass unchanged. The dynamics then
         clip the norm to ``F``, which gives the force of norm ``F`` in the action's direction.
+        ``largest`` (``max |action|``, from :meth:`_check_action`) at most ``F`` skips those divisions by 1.
         """
         if not action.is_floating_point():
             action = action.to(self._dtype)
         force = self.config.max_force
+        if largest is not None and largest <= force:
+            return action.to(self._dtype)
         excess = action.abs().amax(-1, keepdim=True).clamp_min(force) / force
         return (action / excess).to(self._dtype)
 
@@ -284,23 +337,25 @@ class FlockingEnv(EnvBase):
         truncated: torch.Tensor,
         reward: torch.Tensor | None,
     ) -> TensorDictBase:
-        b, n = self.num_envs, self.n_robots
-        agents: dict[str, Any] = {"observation": observation, "info": dict(self._info)}
+        # Every entry below is a fresh tensor of the spec's shape, dtype and device: the tensordicts are built
+        # without TensorDict's per-entry validation, which costs more than the step's own bookkeeping.
+        env_batch, agent_batch, device = self._env_batch, self._agent_batch, self.device
+        agents = {
+            "observation": observation,
+            "info": TensorDict._new_unsafe(dict(self._info), batch_size=agent_batch, device=device, nested=False),
+        }
         if reward is not None:
             agents["reward"] = reward
+        state = {"robot_pos": _public(self._pos), "robot_vel": _public(self._vel), **self._public_world,
+                 "step_count": self._steps}
         source = {
-            "agents": TensorDict(agents, batch_size=(b, n), device=self.device),
-            "state": {
-                "robot_pos": _public(self._pos),
-                "robot_vel": _public(self._vel),
-                **self._public_world,
-                "step_count": self._steps,
-            },
+            "agents": TensorDict._new_unsafe(agents, batch_size=agent_batch, device=device, nested=False),
+            "state": TensorDict._new_unsafe(state, batch_size=env_batch, device=device, nested=False),
             "done": terminated | truncated,
             "terminated": terminated,
             "truncated": truncated,
         }
-        return TensorDict(source, batch_size=(b,), device=self.device)
+        return TensorDict._new_unsafe(source, batch_size=env_batch, device=device, nested=False)
 
     # ------------------------------------------------------------------ rendering
     def render(

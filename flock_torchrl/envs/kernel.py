@@ -1,11 +1,17 @@
 """The simulator's tensor program: one step (and one observation) as pure functions of env-last tensors.
 
 Keeping this free of TensorDict and Python state lets :class:`~flock_torchrl.envs.FlockingEnv` run it eagerly
-or through ``torch.compile`` (``FlockingEnv(compile=True)``), which fuses its few hundred small ops.
+or through ``torch.compile`` (``FlockingEnv(compile_kernel=True)``, or by default once a large batch has run
+long enough: :class:`AutoCompile`), which fuses its few hundred small ops.
 """
 from __future__ import annotations
 
+import importlib.util
+import logging
+import shutil
+import sys
 from dataclasses import dataclass
+from typing import Callable
 
 import torch
 
@@ -19,6 +25,24 @@ from flock_torchrl.envs.perception import (
     shared_perception,
 )
 from flock_torchrl.envs.rewards import reward_terms, weighted_reward
+
+logger = logging.getLogger(__name__)
+
+Stepper = Callable[..., tuple]
+
+
+@dataclass(frozen=True)
+class AutoCompile:
+    """When ``FlockingEnv(compile_kernel=None)`` (the default) switches its step kernel to ``torch.compile``.
+
+    The compile costs 10-35 s of wall time per (config, num_envs) in a process (about 45 s with a cold inductor
+    cache) and saves about 0.3-1 ms per step from 64 to 1024 envs (``benchmarks/bench_env.py``, docs/benchmarks.md):
+    it pays only for long runs of large batches, so the env steps eagerly first and switches once it has shown
+    it is one.
+    """
+
+    min_envs: int = 256  # below this the saving per step is too small to earn the compile back in a training run
+    after_steps: int = 20_000  # about the break-even at 1024 envs (compile ~15 s / saving ~0.75 ms per step)
 
 
 @dataclass(frozen=True)
@@ -39,6 +63,7 @@ class Topology:
     others: torch.Tensor  # flat (i, j != i) pair indices, see perception.other_pair_index
     not_self: torch.Tensor  # [N, N, 1] bool
     other_mask: torch.Tensor  # [N, N, 1] float
+    obstacle_pairs: tuple[torch.Tensor, torch.Tensor, torch.Tensor]  # perception.obstacle_pair_votes
 
 
 def geometry(world: WorldState) -> dict[str, torch.Tensor]:
@@ -59,7 +84,7 @@ def observe(world: WorldState, geo: dict[str, torch.Tensor], topology: Topology,
     """Observations ``[B, N, obs_dim]`` of the state ``world`` (with shared perception, Fig. 2)."""
     adjacency = communication_graph(geo["robot_dist"], config.rho_c, topology.not_self)
     seen = shared_perception(adjacency, geo["obstacle_dist"], config.rho_p)
-    slots = nearest_first(geo["obstacle_dist"], seen) if config.obstacle_order == "nearest" else None
+    slots = nearest_first(geo["obstacle_dist"], seen, topology.obstacle_pairs) if config.obstacle_order == "nearest" else None
     return build_observation(
         world.pos, world.vel, geo["target_offsets"], geo["robot_offsets"], geo["obstacle_offsets"],
         world.obstacle_vel, seen, topology.others, slots,
@@ -113,3 +138,35 @@ def make_stepper(topology: Topology, config: FlockingConfig, compile: bool = Fal
         return world.pos, world.vel, world.obstacle_pos, world.obstacle_vel, observation, reward, terms
 
     return torch.compile(step, dynamic=False) if compile else step
+
+
+_COMPILED_STEPPERS: dict[tuple, Stepper] = {}  # one compiled kernel per (config, num_envs, device, dtype)
+
+
+def cached_compiled_stepper(
+    topology: Topology, config: FlockingConfig, num_envs: int, device: torch.device, dtype: torch.dtype
+) -> Stepper:
+    """The compiled :func:`make_stepper` of this config and shape, made once per process.
+
+    ``dynamic=False`` specialises the kernel to its shapes; a second env of the same config and ``num_envs``
+    gets the same compiled function and so never recompiles.
+    """
+    key = (config, num_envs, str(device), dtype)
+    if key not in _COMPILED_STEPPERS:
+        _COMPILED_STEPPERS[key] = make_stepper(topology, config, compile=True)
+    return _COMPILED_STEPPERS[key]
+
+
+def is_cached(config: FlockingConfig, num_envs: int, device: torch.device, dtype: torch.dtype) -> bool:
+    """Whether :func:`cached_compiled_stepper` already holds a kernel of this config and shape."""
+    return (config, num_envs, str(device), dtype) in _COMPILED_STEPPERS
+
+
+def can_compile(device: torch.device) -> bool:
+    """Whether ``torch.compile``'s inductor backend can build kernels here: a C++ compiler for the CPU, triton
+    for CUDA, and not on Windows (where inductor's CPU support is partial)."""
+    if sys.platform.startswith("win"):
+        return False
+    if device.type == "cuda":
+        return importlib.util.find_spec("triton") is not None
+    return device.type == "cpu" and any(shutil.which(cxx) for cxx in ("g++", "c++", "clang++"))

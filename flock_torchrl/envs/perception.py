@@ -48,16 +48,45 @@ def other_pair_index(n: int, device: torch.device | str) -> torch.Tensor:
     return idx[mask]
 
 
-def nearest_first(obstacle_dist: torch.Tensor, seen: torch.Tensor) -> torch.Tensor:
+def obstacle_pair_votes(m: int, device: torch.device | str, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor,
+                                                                                             torch.Tensor]:
+    """Constants of :func:`nearest_first` for ``m`` obstacles: the pairs and how each pair's outcome moves a slot.
+
+    Returns ``(pairs, votes, base)``: ``pairs`` ``[2P]`` holds the lower-index obstacle of each of the
+    ``P = m(m-1)/2`` unordered pairs, then the higher-index one; ``votes`` ``[m, P]`` is ``+1`` at
+    (higher, pair) and ``-1`` at (lower, pair); ``base`` ``[m, 1]`` is the number of pairs whose lower index is
+    the obstacle (``m - 1 - k``).
+
+    Examples:
+        >>> pairs, votes, base = obstacle_pair_votes(3, "cpu", torch.float32)
+        >>> pairs.tolist(), base.squeeze(-1).tolist()
+        ([0, 0, 1, 1, 2, 2], [2.0, 1.0, 0.0])
+    """
+    lower, higher = torch.triu_indices(m, m, 1, device=device)
+    pair = torch.arange(lower.numel(), device=device)
+    votes = torch.zeros(m, lower.numel(), device=device, dtype=dtype)
+    votes[higher, pair] = 1.0
+    votes[lower, pair] = -1.0
+    base = torch.arange(m - 1, -1, -1, device=device, dtype=dtype).unsqueeze(-1)
+    return torch.cat([lower, higher]), votes, base
+
+
+def nearest_first(
+    obstacle_dist: torch.Tensor,
+    seen: torch.Tensor,
+    pair_votes: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None,
+) -> torch.Tensor:
     """Per robot, the slot ``[N, M, B]`` of each obstacle when ordered perceived-nearest first, unperceived last.
 
     Slot of obstacle k = the number of obstacles that come before it: nearer ones, and equally near ones of a
     lower index (a stable order; all unperceived obstacles tie at infinity, so they keep their index order).
-    Counting by pairwise comparisons costs ``M²`` elementwise ops per robot, much less than a sort of ``M``
-    values along a middle dim on the CPU.
+    Each of the ``M(M-1)/2`` pairs is compared once (the lower index comes first iff its key is ``<=``); a
+    ``[M, P]`` matrix of ±1 votes turns the outcomes into slots in one matmul, which costs far less on the CPU
+    than a sort, or a reduction over ``[N, M, M, B]`` comparisons, along a middle dim.
 
     Args:
         obstacle_dist: ``[N, M, B]``.  seen: ``[N, M, B]`` bool (:func:`shared_perception`).
+        pair_votes: :func:`obstacle_pair_votes` for ``M`` (built here if ``None``; pass it in to build it once).
 
     Examples:
         >>> dist = torch.tensor([[[0.2], [0.05], [0.2], [0.1]]])  # one robot, four obstacles, one env
@@ -66,10 +95,48 @@ def nearest_first(obstacle_dist: torch.Tensor, seen: torch.Tensor) -> torch.Tens
         [[1, 0, 2, 3]]
     """
     key = torch.where(seen, obstacle_dist, torch.full_like(obstacle_dist, float("inf")))
+    if torch.compiler.is_compiling():
+        return _slots_by_comparisons(key)
+    pairs, votes, base = pair_votes or obstacle_pair_votes(key.shape[1], key.device, key.dtype)
+    count = votes.shape[1]
+    keys = key.index_select(1, pairs)
+    lower_first = (keys[:, :count] <= keys[:, count:]).to(key.dtype)  # [N, P, B]
+    return (torch.matmul(votes, lower_first) + base).to(torch.int64)
+
+
+def _slots_by_comparisons(key: torch.Tensor) -> torch.Tensor:
+    """:func:`nearest_first`'s slots as ``M(M-1)`` elementwise comparisons, which inductor fuses into one loop."""
     m = key.shape[1]
-    other, this = key.unsqueeze(2), key.unsqueeze(1)  # [N, M(other), 1, B], [N, 1, M(this), B]
-    lower_index = torch.ones(m, m, dtype=torch.bool, device=key.device).triu(1).unsqueeze(-1)  # other < this
-    return ((other < this) | ((other == this) & lower_index)).sum(1)
+    columns = key.unbind(1)
+    slots = []
+    for k in range(m):
+        before = [columns[j] <= columns[k] if j < k else columns[j] < columns[k] for j in range(m) if j != k]
+        slots.append(sum((b.to(torch.int64) for b in before), torch.zeros_like(columns[k], dtype=torch.int64)))
+    return torch.stack(slots, dim=1)
+
+
+def place_in_slots(block: torch.Tensor, slots: torch.Tensor) -> torch.Tensor:
+    """``out[i, slots[i, k, b], :, b] = block[i, k, :, b]`` for ``block`` ``[N, M, F, B]`` and a permutation ``slots``.
+
+    Eagerly one scatter; under ``torch.compile`` a chain of selects that inductor fuses into the step's loops
+    (its scatter is a separate, slower kernel). Both only move values, so they agree bit for bit.
+
+    Examples:
+        >>> block = torch.arange(3.0).reshape(1, 3, 1, 1)  # one robot, three obstacles, one feature, one env
+        >>> place_in_slots(block, torch.tensor([[[2], [0], [1]]])).flatten().tolist()
+        [1.0, 2.0, 0.0]
+    """
+    if not torch.compiler.is_compiling():
+        index = slots.unsqueeze(2).expand_as(block)
+        return torch.empty_like(block).scatter_(1, index, block)
+    m = block.shape[1]
+    placed = []
+    for s in range(m):
+        value = block[:, m - 1]  # exactly one obstacle lands in slot s: the last one if no other does
+        for k in range(m - 1):
+            value = torch.where(slots[:, k].unsqueeze(1) == s, block[:, k], value)
+        placed.append(value)
+    return torch.stack(placed, dim=1)
 
 
 def build_observation(
@@ -105,8 +172,7 @@ def build_observation(
     obstacle_rel_vel = pairwise_offsets(robot_vel, obstacle_vel)
     obstacle_block = torch.cat([obstacle_offsets * seen_f, obstacle_rel_vel * seen_f, seen_f], dim=2)
     if slots is not None:
-        index = slots.unsqueeze(2).expand_as(obstacle_block)
-        obstacle_block = torch.empty_like(obstacle_block).scatter_(1, index, obstacle_block)
+        obstacle_block = place_in_slots(obstacle_block, slots)
     features = torch.cat(
         [robot_pos, robot_vel, target_offsets, other_pos, other_vel, obstacle_block.reshape(n, -1, b)], dim=1
     )  # [N, F, B]

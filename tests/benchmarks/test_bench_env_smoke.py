@@ -68,14 +68,18 @@ def _load_state(sim, state) -> None:
     sim.target, sim.steps = state["target_pos"].clone(), state["step_count"].clone()
 
 
+@pytest.mark.parametrize("compile_kernel", [False, pytest.param(True, marks=pytest.mark.integration)])
 @pytest.mark.parametrize("layout", ["PlainTorchFlocking", "PlainTorchFlockingEnvLast"])
 @pytest.mark.parametrize("scenario, obstacle_order", [("static", "index"), ("dynamic", "index"), ("dynamic", "nearest")])
-def test_plain_reference_matches_flocking_env_step(scenario: str, obstacle_order: str, layout: str) -> None:
+def test_plain_reference_matches_flocking_env_step(
+    scenario: str, obstacle_order: str, layout: str, compile_kernel: bool
+) -> None:
     """From FlockingEnv's own state, one plain step gives FlockingEnv's observation, terms, reward and state."""
     num_envs = 32
     # our terms switched on (weights, cap, collision costs, speed limit, look-ahead), so that the reward check
     # covers every term
-    env = FlockingEnv(num_envs=num_envs, scenario=scenario, seed=0, obstacle_order=obstacle_order, reward=RewardConfig(
+    env = FlockingEnv(num_envs=num_envs, scenario=scenario, seed=0, obstacle_order=obstacle_order,
+                      compile_kernel=compile_kernel, reward=RewardConfig(
         w_consensus=0.5, w_wall=0.7, cohesion_cap=0.05, collision_cost=0.05, obstacle_collision_cost=0.05,
         w_speed=0.6, speed_limit=1.0, obstacle_lookahead=0.3,
     ))

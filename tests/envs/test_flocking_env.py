@@ -7,7 +7,8 @@ from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from flock_torchrl.envs import REWARD_TERM_KEYS, FlockingConfig, FlockingEnv, RewardConfig
-from flock_torchrl.envs.perception import observation_dim
+from flock_torchrl.envs.kernel import AutoCompile
+from flock_torchrl.envs.perception import nearest_first, observation_dim, place_in_slots
 from flock_torchrl.envs.rewards import closest_approach
 
 
@@ -369,6 +370,69 @@ def test_nearest_order_permutes_the_index_order_blocks_per_robot():
     by_index, by_nearest = (o[..., 14:].unflatten(-1, (5, 5)) for o in (index, nearest))
     torch.testing.assert_close(by_nearest.sort(-2).values, by_index.sort(-2).values)
     assert bool(by_nearest[..., 4].any())  # some obstacles were perceived, so the check is not vacuous
+
+
+@pytest.mark.parametrize("m", [0, 1, 2, 5, 7])
+def test_nearest_first_slots_are_the_inverse_of_a_stable_sort(m):
+    gen = torch.Generator().manual_seed(m)
+    dist = (torch.rand(3, m, 500, generator=gen) * 4).round() / 4  # coarse values: many exact ties
+    seen = torch.rand(3, m, 500, generator=gen) < 0.6
+    key = torch.where(seen, dist, torch.inf)
+    order = key.argsort(dim=1, stable=True)  # order[i, s, b]: the obstacle in slot s
+    expected = torch.empty_like(order).scatter_(1, order, torch.arange(m).view(1, m, 1).expand_as(order))
+    assert torch.equal(nearest_first(dist, seen), expected)
+
+
+def test_place_in_slots_moves_each_block_to_its_slot():
+    gen = torch.Generator().manual_seed(0)
+    block = torch.randn(3, 5, 4, 64, generator=gen)
+    slots = torch.rand(3, 5, 64, generator=gen).argsort(dim=1)  # a random permutation per robot and env
+    placed = place_in_slots(block, slots)
+    for i, k, b in [(0, 0, 0), (1, 3, 17), (2, 4, 63), (2, 1, 5)]:
+        assert torch.equal(placed[i, slots[i, k, b], :, b], block[i, k, :, b])
+
+
+@pytest.mark.integration
+def test_compiled_place_in_slots_is_bit_identical():
+    gen = torch.Generator().manual_seed(1)
+    block = torch.randn(3, 5, 5, 128, generator=gen)
+    slots = torch.rand(3, 5, 128, generator=gen).argsort(dim=1)
+    assert torch.equal(torch.compile(place_in_slots, dynamic=False)(block, slots), place_in_slots(block, slots))
+
+
+@pytest.mark.integration
+def test_auto_compile_switches_after_the_eager_steps_and_a_second_env_reuses_the_kernel():
+    from torch._dynamo.utils import counters
+
+    policy = AutoCompile(min_envs=8, after_steps=3)
+
+    def run(compile_kernel):
+        env = FlockingEnv(num_envs=8, scenario="dynamic", seed=4, compile_kernel=compile_kernel,
+                          auto_compile=policy)
+        torch.manual_seed(0)
+        return env, env.rollout(6, break_when_any_done=False)
+
+    eager_env, eager = run(False)
+    auto_env, auto = run(None)
+    assert auto_env._stepper is not eager_env._stepper and auto_env._compile_at_step is None
+    torch.testing.assert_close(auto["next", "agents", "observation"], eager["next", "agents", "observation"],
+                               atol=1e-5, rtol=1e-5)
+    assert torch.equal(auto["next", "agents", "observation"][:, :3], eager["next", "agents", "observation"][:, :3])
+    graphs = counters["stats"]["unique_graphs"]
+    twin, _ = run(None)  # same config and num_envs: compiled at once, from the cache
+    assert twin._stepper is auto_env._stepper
+    assert counters["stats"]["unique_graphs"] == graphs
+    assert FlockingEnv(num_envs=4, scenario="dynamic", auto_compile=policy)._compile_at_step is None  # too small
+
+
+def test_out_of_box_actions_are_bounded_alike_with_and_without_validation():
+    action = torch.tensor([[[5.0, -1.0], [0.5, 0.5], [-30.0, 40.0]]])
+    states = []
+    for validate in (True, False):
+        env = FlockingEnv(num_envs=1, scenario="free", seed=0, validate_actions=validate)
+        env.reset()
+        states.append(step_with(env, action)["state", "robot_vel"])
+    assert torch.equal(states[0], states[1])
 
 
 def test_start_positions_and_spawn_clearance():
