@@ -35,14 +35,20 @@ Stepper = Callable[..., tuple]
 class AutoCompile:
     """When ``FlockingEnv(compile_kernel=None)`` (the default) switches its step kernel to ``torch.compile``.
 
-    The compile costs 10-35 s of wall time per (config, num_envs) in a process (about 45 s with a cold inductor
-    cache) and saves about 0.3-1 ms per step from 64 to 1024 envs (``benchmarks/bench_env.py``, docs/benchmarks.md):
+    The compile costs 6-16 s of wall time per (config, num_envs) in a process (up to 45 s with a cold inductor
+    cache on a busy machine) and saves about 0.35 ms per step at 64 envs, 1.1-1.4 ms at 1024
+    (``benchmarks/bench_env.py``, docs/benchmarks.md):
     it pays only for long runs of large batches, so the env steps eagerly first and switches once it has shown
     it is one.
+
+    Examples:
+        >>> from flock_torchrl.envs import FlockingEnv
+        >>> FlockingEnv(num_envs=8, auto_compile=AutoCompile(min_envs=16))._compile_at_step is None  # too small
+        True
     """
 
     min_envs: int = 256  # below this the saving per step is too small to earn the compile back in a training run
-    after_steps: int = 20_000  # about the break-even at 1024 envs (compile ~15 s / saving ~0.75 ms per step)
+    after_steps: int = 20_000  # above the break-even measured at 1024 envs (<= 16 s / >= 1.1 ms: <= 15,000 steps)
 
 
 @dataclass(frozen=True)
