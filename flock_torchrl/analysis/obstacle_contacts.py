@@ -38,7 +38,7 @@ def contact_split(policy: TensorDictModuleBase, env: FlockingEnv, near: float) -
     obstacles = rollout["next", "state", "obstacle_pos"]  # [B, T, M, 2]
     target = rollout["next", "state", "target_pos"]  # [B, T, 2]
     contact = pairwise_distances(pos, obstacles) < env.config.rho_o  # [B, T, N, M]
-    waiting = (torch.linalg.vector_norm(pos - target.unsqueeze(-2), dim=-1) <= env.config.rho_g)
+    waiting = (torch.linalg.vector_norm(pos - target.unsqueeze(-2), dim=-1) <= env.config.goal_radius)
     waiting = waiting.unsqueeze(-1).expand_as(contact)
     start_gap = torch.linalg.vector_norm(obstacles[:, 0] - target[:, 0].unsqueeze(-2), dim=-1)  # [B, M]
     near_target = (start_gap < near)[:, None, None, :].expand_as(contact)

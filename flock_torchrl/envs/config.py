@@ -12,6 +12,8 @@ import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Callable
 
+from flock_torchrl.envs.scaling import goal_radius
+
 OBSTACLE_ORDERS = ("index", "nearest")
 
 SCENARIOS: dict[str, tuple[int, bool]] = {
@@ -130,7 +132,10 @@ class FlockingConfig:
     rho_n: float = 0.1  # paper: robot-robot safety distance
     rho_o: float = 0.1  # paper: robot-obstacle safety distance
     rho_p: float = 0.3  # (ours) obstacle perception range; the paper only requires rho_p > rho_o
-    rho_g: float = 0.125  # paper: reward / success radius of the target
+    rho_g: float = 0.125  # paper: reward / success radius of the target for three robots; goal_radius scales it
+    # (ours) the spacing the goal disk must hold N robots at: rho_n plus the tuned 0.025 separation margin. With it
+    # goal_radius is rho_g for N <= 3 and grows with N (flock_torchrl.envs.scaling)
+    goal_spacing: float = 0.125
     target_draw_radius: float = 0.1  # the target disk as drawn in the paper's figures
     target_low: float = 0.8  # paper: targets drawn in the corner square [0.8, 1]^2
     target_high: float = 1.0  # the corner square's upper bound
@@ -150,6 +155,18 @@ class FlockingConfig:
         return SCENARIOS[self.scenario][0] if self.n_obstacles is None else self.n_obstacles
 
     @property
+    def goal_radius(self) -> float:
+        """ρ_g(N): the reward and success radius of the target for ``n_robots`` (``rho_g`` for N ≤ 3), the radius
+        that holds N robots ``goal_spacing`` apart next to a corner (:func:`flock_torchrl.envs.scaling.goal_radius`)."""
+        return goal_radius(self.n_robots, self.goal_spacing, self.rho_g)
+
+    @property
+    def target_clearance(self) -> float:
+        """How far obstacles spawn from the target: ``spawn_clearance``, widened by as much as the goal disk grows
+        with N, so the room between the goal disk and the nearest obstacle is the same for every N."""
+        return self.spawn_clearance + (self.goal_radius - self.rho_g)  # exactly spawn_clearance for N <= 3
+
+    @property
     def dynamic_obstacles(self) -> bool:
         return SCENARIOS[self.scenario][1]
 
@@ -166,7 +183,7 @@ class FlockingConfig:
             _check_int(self.n_obstacles, f"{prefix}n_obstacles", 0, "or None")
         _check_int(self.max_steps, f"{prefix}max_steps", 1)
         for name in ("dt", "arena_half_size", "robot_mass", "max_accel", "max_speed", "rho_c", "rho_n",
-                     "rho_o", "rho_p", "rho_g", "target_draw_radius", "start_spacing"):
+                     "rho_o", "rho_p", "rho_g", "goal_spacing", "target_draw_radius", "start_spacing"):
             _check_number(getattr(self, name), f"{prefix}{name}", "> 0", lambda v: v > 0)
         for name in ("robot_radius", "obstacle_radius", "obstacle_max_speed", "spawn_clearance", "smooth_min_speed"):
             _check_number(getattr(self, name), f"{prefix}{name}", ">= 0", lambda v: v >= 0)

@@ -121,7 +121,7 @@ def draw_frame(
     image[:] = style.outside
     _fill_arena(image, view, half, style)
     _disc(image, view, target_pos, config.target_draw_radius, style.target)
-    _ring(image, view, target_pos, config.rho_g, style.success_ring)
+    _ring(image, view, target_pos, config.goal_radius, style.success_ring)
     for center in obstacle_pos:
         _ring(image, view, center, config.rho_o, style.safety_ring)
         _disc(image, view, center, config.obstacle_radius, style.obstacle)

@@ -177,7 +177,7 @@ def reward_terms(
         relative_velocity = obstacle_vel.unsqueeze(0) - vel_after.unsqueeze(1)
         obstacle_ahead = closest_approach(obstacle_offsets, relative_velocity, r.obstacle_lookahead)
     return {
-        "reward_goal": goal_term(dist_to_target, config.rho_g, r.r_goal),
+        "reward_goal": goal_term(dist_to_target, config.goal_radius, r.r_goal),
         "reward_separation": separation_term(
             robot_dist, other_mask, rho_n, r.r_avoid, config.rho_n, r.collision_cost
         ),

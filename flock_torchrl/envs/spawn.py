@@ -49,8 +49,8 @@ def draw_obstacles(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Obstacle positions ``[count, M, 2]`` and velocities, redrawn until clear of the starts and the target.
 
-    Every obstacle is at least ``spawn_clearance`` from every start position and from its env's target,
-    so every episode is solvable. Redraws run on the whole batch at once (a loop over rounds, not envs).
+    Every obstacle is at least ``spawn_clearance`` from every start position and ``target_clearance`` (as much
+    more as the goal disk grows with N) from its env's target, so every episode is solvable. Redraws run on the whole batch at once (a loop over rounds, not envs).
     """
     m = config.num_obstacles
     device, dtype = starts.device, starts.dtype
@@ -62,7 +62,7 @@ def draw_obstacles(
         pos = torch.where(pending.unsqueeze(-1), candidates, pos)
         to_starts = torch.cdist(pos, starts.expand(count, -1, -1)).min(-1).values
         to_target = torch.linalg.vector_norm(pos - targets.unsqueeze(1), dim=-1)
-        pending = (to_starts < config.spawn_clearance) | (to_target < config.spawn_clearance)
+        pending = (to_starts < config.spawn_clearance) | (to_target < config.target_clearance)
         if not bool(pending.any()):
             break
     else:

@@ -140,7 +140,7 @@ def episode_metrics(
         "ccbro": (collisions_ro * valid).sum(-1).to(dtype),
         "mdbrt": _masked_mean(to_target.mean(-1).to(dtype), valid),
         "mdbrr": _masked_mean(mean_pair.to(dtype), valid),
-        "success": (last_dist <= config.rho_g).all(-1).to(dtype),
+        "success": (last_dist <= config.goal_radius).all(-1).to(dtype),
         "connectivity": _masked_mean(connected.to(dtype), valid),
         "episode_length": valid.sum(-1).to(dtype),
     }

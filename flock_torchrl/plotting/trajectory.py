@@ -26,7 +26,7 @@ def draw_arena(ax: Axes, trace: EpisodeTrace, config: FlockingConfig, margin: fl
     gx, gy = trace.target_pos
     ax.add_patch(Circle((gx, gy), config.target_draw_radius, color="tab:green", alpha=0.35, label="target"))
     ax.add_patch(
-        Circle((gx, gy), config.rho_g, fill=False, edgecolor="tab:green", linestyle=":", linewidth=1.0,
+        Circle((gx, gy), config.goal_radius, fill=False, edgecolor="tab:green", linestyle=":", linewidth=1.0,
                label=r"success radius $\rho_g$")
     )
     ax.set_xlim(-half - margin, half + margin)

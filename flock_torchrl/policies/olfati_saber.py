@@ -147,6 +147,8 @@ class OlfatiSaberController(TensorDictModuleBase):
         use_perception: only obstacles perceived under the shared-perception rule act on a robot.
         lookahead: evaluate the terms at the positions predicted this many steps (of ``config.dt``) ahead.
         max_force: force-norm limit; ``None`` takes ``config.max_force``.
+        goal_tolerance: the γ-pull acts on the distance to the disk of this radius around the target; ``None``
+            takes ``config.goal_radius - config.rho_g`` (0 for N ≤ 3, the paper's point target).
 
     Examples:
         >>> from flock_torchrl.envs import FlockingEnv
@@ -183,6 +185,7 @@ class OlfatiSaberController(TensorDictModuleBase):
         use_perception: bool = True,
         lookahead: float = 3.0,
         max_force: float | None = None,
+        goal_tolerance: float | None = None,
     ) -> None:
         super().__init__()
         if not isinstance(config, FlockingConfig):
@@ -217,6 +220,11 @@ class OlfatiSaberController(TensorDictModuleBase):
             raise ValueError(f"lookahead must be a finite number >= 0, got {lookahead!r}")
         self.lookahead = lookahead
         self.max_force = config.max_force if max_force is None else max_force
+        # The goal disk grows with N (FlockingConfig.goal_radius); the pull stops that much short of the target so
+        # that N robots spread over it. 0 for N <= 3: the paper's point target.
+        self.goal_tolerance = config.goal_radius - config.rho_g if goal_tolerance is None else goal_tolerance
+        if not (math.isfinite(self.goal_tolerance) and self.goal_tolerance >= 0):
+            raise ValueError(f"goal_tolerance must be a finite number >= 0, got {goal_tolerance!r}")
         # σ-norms of the desired spacing, the interaction range and the obstacle gap, in length_scale units.
         scale = torch.tensor([spacing, range_ratio * spacing, obstacle_spacing_ratio * spacing]) / self.length_scale
         d_alpha, r_alpha, d_beta = sigma_norm(scale.unsqueeze(-1), eps).tolist()
@@ -267,8 +275,16 @@ class OlfatiSaberController(TensorDictModuleBase):
         return per_obstacle.sum(-2)
 
     def gamma_term(self, pos: torch.Tensor, vel: torch.Tensor, target_pos: torch.Tensor) -> torch.Tensor:
-        """Navigation towards the static γ-agent at the target (``p_r = 0``), ``[*B, N, 2]``."""
-        return -self.c1_gamma * sigma_1_vector(pos - target_pos.unsqueeze(-2)) - self.c2_gamma * vel
+        """Navigation towards the static γ-agent at the target (``p_r = 0``), ``[*B, N, 2]``.
+
+        With a ``goal_tolerance`` the pull acts on the offset to the disk of that radius around the target instead
+        of the target point, so inside it only the lattice places the robots.
+        """
+        offset = pos - target_pos.unsqueeze(-2)
+        if self.goal_tolerance > 0:
+            dist = torch.linalg.vector_norm(offset, dim=-1, keepdim=True)
+            offset = offset * ((dist - self.goal_tolerance).clamp_min(0) / dist.clamp_min(self.goal_tolerance))
+        return -self.c1_gamma * sigma_1_vector(offset) - self.c2_gamma * vel
 
     def control(
         self,
