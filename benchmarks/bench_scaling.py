@@ -31,28 +31,14 @@ import time
 from pathlib import Path
 
 import torch
-from omegaconf import DictConfig
 
 from flock_torchrl.envs import FlockingEnv
+from flock_torchrl.hydra_app import compose
 from flock_torchrl.metrics.episode import episode_metrics
 from flock_torchrl.policies import OlfatiSaberController
 
 RESULTS = Path(__file__).parent / "results" / "scaling.json"
 METRICS = ("success", "ccbrr", "ccbro", "connectivity")
-
-
-def compose(overrides: list[str]) -> DictConfig:
-    from hydra import compose as hydra_compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    from flock_torchrl.hydra_app import CONFIG_PATH, setup
-
-    setup()
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=CONFIG_PATH, version_base="1.3"):
-        cfg = hydra_compose(config_name="config", overrides=overrides)
-    GlobalHydra.instance().clear()
-    return cfg
 
 
 def env_steps_per_second(n_robots: int, num_envs: int, steps: int, repeats: int) -> float:

@@ -60,7 +60,7 @@ from omegaconf import DictConfig
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # bare_torch_maddpg, run as a script
 from bare_torch_maddpg import BareConfig, BareMADDPGTrainer  # noqa: E402
 
-from flock_torchrl.hydra_app import CONFIG_PATH, setup  # noqa: E402
+from flock_torchrl.hydra_app import compose  # noqa: E402
 from flock_torchrl.trainers.builders import flocking_config, total_update_rounds  # noqa: E402
 from flock_torchrl.trainers.maddpg_trainer import MADDPGTrainer  # noqa: E402
 from flock_torchrl.trainers.timing import PhaseTimer  # noqa: E402
@@ -93,18 +93,6 @@ class DualClockTimer(PhaseTimer):
 
 
 # ----------------------------------------------------------------------------- building
-def compose(overrides: list[str]) -> DictConfig:
-    from hydra import compose as hydra_compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    setup()
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=CONFIG_PATH, version_base="1.3"):
-        cfg = hydra_compose(config_name="config", overrides=overrides)
-    GlobalHydra.instance().clear()
-    return cfg
-
-
 def bare_config(cfg: DictConfig) -> BareConfig:
     """The bare reference's settings, read from the same composed config as the trainer."""
     alg, replay, noise = cfg.algorithm, cfg.replay, cfg.algorithm.noise

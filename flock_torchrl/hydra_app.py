@@ -4,7 +4,7 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
 from flock_torchrl.config import register_configs
 
@@ -62,3 +62,26 @@ def setup() -> None:
     register_configs()
     OmegaConf.register_new_resolver("run_dir", _run_dir, replace=True)
     OmegaConf.register_new_resolver("hydra_subdir", _hydra_subdir, replace=True)
+
+
+def compose(overrides: list[str] | tuple[str, ...] = ()) -> DictConfig:
+    """The config ``flock-train`` would compose for ``overrides``, built in Python (benchmarks, notebooks, tests).
+
+    The schema and the resolvers are registered first; Hydra's global state is cleared before and after, so the
+    call can be repeated and nests inside nothing.
+
+    Examples:
+        >>> cfg = compose(["env=free", "seed=3"])
+        >>> cfg.env.scenario, cfg.seed
+        ('free', 3)
+    """
+    from hydra import compose as hydra_compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    setup()
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=CONFIG_PATH, version_base="1.3"):
+            return hydra_compose(config_name="config", overrides=list(overrides))
+    finally:
+        GlobalHydra.instance().clear()
