@@ -4,7 +4,8 @@ A checkpoint is evaluated in the env it was trained in (its saved ``env`` config
 overrides apply on top of that: ``env=<scenario>`` sets what the scenario's file sets (its ``scenario``) and keeps
 the checkpoint's reward unless ``env/reward=<preset>`` is given; ``env/reward=<preset>`` sets that preset;
 ``env.key=value`` sets that key. An env whose observations the policy cannot read (other numbers of robots or
-obstacles, another obstacle order) is refused, naming the difference and the override that fixes it.
+obstacles, another obstacle order) is refused, naming the difference and the override that fixes it; a
+``model=deepsets`` policy reads any numbers of robots and obstacles (``env.n_robots=10`` for one trained with 6).
 
 Examples::
 

@@ -3,7 +3,7 @@ the diagnostics in :mod:`flock_torchrl.analysis`.
 
 * :func:`resolve_checkpoint` turns a path or ``pretrained:<scenario>_<algorithm>`` into a checkpoint file;
   :func:`load_policy` builds a checkpoint's deterministic actor, refusing an env whose observations it cannot
-  read (:func:`layout_difference`).
+  read (:func:`layout_difference`; a set model, ``model=deepsets``, reads any number of robots and obstacles).
 * :func:`baseline_policy` builds the Olfati-Saber controller or the random policy for an env.
 * :func:`evaluate` flies a policy on fresh episodes and averages :func:`~flock_torchrl.metrics.episode_metrics`.
 * :func:`evaluate_checkpoint` and :func:`evaluate_baseline_for` fly a checkpoint and a baseline on the same
@@ -21,6 +21,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from flock_torchrl.config.validate import SET_MODELS, model_name
 from flock_torchrl.envs import FlockingConfig, FlockingEnv
 from flock_torchrl.metrics import episode_metrics
 from flock_torchrl.trainers.builders import flocking_config, make_env, make_loss
@@ -63,12 +64,15 @@ def resolve_checkpoint(name: str) -> Path:
     return path
 
 
-def layout_difference(trained: FlockingConfig, actual: FlockingConfig, where: str = "this env") -> str | None:
+def layout_difference(trained: FlockingConfig, actual: FlockingConfig, where: str = "this env", *,
+                      set_model: bool = False) -> str | None:
     """Why a policy trained in ``trained`` cannot read ``actual``'s observations, or ``None`` when it can.
 
     The observation holds a block per other robot and per obstacle, in ``obstacle_order``: the numbers of robots
     and of obstacles (``n_obstacles`` or the scenario's default) fix its size, and the order its layout (one
-    obstacle or none: the same layout either way). ``where`` names ``actual`` in the message.
+    obstacle or none: the same layout either way). ``where`` names ``actual`` in the message. A ``set_model``
+    (``model=deepsets``) reads the blocks as sets: it needs only their format, the same in every env of this
+    version, so any numbers of robots and obstacles and any order fit it.
 
     Examples:
         >>> message = layout_difference(FlockingConfig(scenario="free"), FlockingConfig(scenario="static"), "env=static")
@@ -76,7 +80,11 @@ def layout_difference(trained: FlockingConfig, actual: FlockingConfig, where: st
         'was trained with 0 obstacles; env=static has 5'
         >>> layout_difference(FlockingConfig(scenario="free"), FlockingConfig(scenario="static", n_obstacles=0)) is None
         True
+        >>> layout_difference(FlockingConfig(n_robots=6), FlockingConfig(n_robots=10), set_model=True) is None
+        True
     """
+    if set_model:
+        return None
     if trained.n_robots != actual.n_robots:
         return (f"was trained with {trained.n_robots} robots; {where} has {actual.n_robots}: the observation sizes "
                 f"differ (override env.n_robots={trained.n_robots})")
@@ -109,7 +117,8 @@ def load_policy(
     """
     payload = migrate(payload)  # a payload read without load_checkpoint may still be of format version 1
     train_cfg = OmegaConf.create(payload["config"])
-    difference = layout_difference(flocking_config(train_cfg.env), env.config, where)
+    set_model = model_name(train_cfg) in SET_MODELS
+    difference = layout_difference(flocking_config(train_cfg.env), env.config, where, set_model=set_model)
     if difference is not None:
         raise CheckpointError(f"{name} {difference}")
     try:

@@ -74,9 +74,24 @@ class NetworkSchema:
 
 
 @dataclass
+class SetEncoderSchema:
+    """The per-element encoders and pooling of ``model=deepsets`` (``conf/model/deepsets.yaml``)."""
+
+    depth: int = MISSING
+    num_cells: int = MISSING
+    pooling: str = MISSING
+
+
+@dataclass
 class ModelSchema:
+    """``name`` picks the networks: ``mlp`` (per-robot MLPs over the flat observation, the paper's) or ``deepsets``
+    (one permutation-invariant actor and critic for every robot, any number of robots); ``actor`` / ``critic``
+    are the MLPs, or the heads on top of the pooled sets for ``deepsets``, which also needs ``set_encoder``."""
+
+    name: str = "mlp"
     actor: NetworkSchema = field(default_factory=NetworkSchema)
     critic: NetworkSchema = field(default_factory=NetworkSchema)
+    set_encoder: Optional[SetEncoderSchema] = None
 
 
 @dataclass

@@ -12,6 +12,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from flock_torchrl.config.maddpg import MADDPGConfig
 from flock_torchrl.envs.config import FlockingConfig
+from flock_torchrl.modules.set_networks import POOLINGS
 
 CHOICES = {
     "algorithm.name": ("maddpg", "per_maddpg"),
@@ -19,7 +20,9 @@ CHOICES = {
     "logger.backend": ("tensorboard", "csv", "none"),
     "policy": ("maddpg", "olfati_saber", "random"),
     "train.best_by": ("bar", "return"),
+    "model.name": ("mlp", "deepsets"),
 }
+SET_MODELS = ("deepsets",)  # networks over sets: one set of weights for every robot, any number of robots
 POSITIVE_INTS = ("env.num_envs", "replay.capacity", "train.episodes", "train.eval_every", "train.eval_episodes",
                  "train.checkpoint_every", "eval.episodes", "eval.num_envs")
 NON_NEGATIVE_INTS = ("train.keep_checkpoints",)
@@ -55,8 +58,45 @@ def validate_config(cfg: DictConfig) -> DictConfig:
             f"config key replay.capacity={cfg.replay.capacity} is smaller than algorithm.batch_size="
             f"{cfg.algorithm.batch_size}: no batch could ever be drawn (raise replay.capacity or lower the batch size)"
         )
+    check_model(cfg)
     check_device(str(cfg.device))
     return cfg
+
+
+def model_name(cfg: DictConfig) -> str:
+    """``model.name``; a config without it (a checkpoint older than the key) is ``mlp``.
+
+    Examples:
+        >>> model_name(OmegaConf.create({"model": {"actor": {}}}))
+        'mlp'
+    """
+    return OmegaConf.select(cfg, "model.name", default="mlp")
+
+
+def check_model(cfg: DictConfig) -> None:
+    """Raises ``ValueError`` in one line if the model's settings contradict each other or the algorithm's.
+
+    Examples:
+        >>> check_model(OmegaConf.create({"model": {"name": "deepsets", "set_encoder": {"pooling": "mean"}},
+        ...                                "algorithm": {"parameter_sharing": False}}))
+        Traceback (most recent call last):
+        ...
+        ValueError: model=deepsets shares one actor and one critic over all robots, but algorithm.parameter_sharing=false: drop the override
+    """
+    name = model_name(cfg)
+    encoder = OmegaConf.select(cfg, "model.set_encoder")
+    if name not in SET_MODELS:
+        if encoder is not None:
+            raise ValueError(f"config key model.set_encoder is read by model={'|'.join(SET_MODELS)} only, "
+                             f"not model={name}: drop it")
+        return
+    if encoder is None:
+        raise ValueError(f"model={name} needs model.set_encoder (depth, num_cells, pooling)")
+    if encoder.pooling not in POOLINGS:
+        raise ValueError(f"config key model.set_encoder.pooling={encoder.pooling!r} is not one of {list(POOLINGS)}")
+    if not OmegaConf.select(cfg, "algorithm.parameter_sharing", default=True):
+        raise ValueError(f"model={name} shares one actor and one critic over all robots, but "
+                         "algorithm.parameter_sharing=false: drop the override")
 
 
 def check_device(device: str) -> None:

@@ -7,11 +7,13 @@ import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 from torch import nn
-from torchrl.data import TensorDictReplayBuffer
+from torchrl.data import TensorDictReplayBuffer, TensorSpec
 from torchrl.data.replay_buffers.scheduler import LinearScheduler
 
+from flock_torchrl.config.validate import SET_MODELS, check_model, model_name
 from flock_torchrl.envs import FlockingConfig, FlockingEnv
 from flock_torchrl.modules import AnnealedGaussianNoise, make_maddpg_actor, make_maddpg_critic
+from flock_torchrl.modules.set_networks import make_set_actor, make_set_critic
 from flock_torchrl.objectives import BatchedMADDPGUpdate, MADDPGLoss, MADDPGOptimizers
 from flock_torchrl.replay import GatherTensorStorage
 
@@ -55,13 +57,30 @@ def _activation(name: str) -> type[nn.Module]:
 
 
 def make_loss(cfg: DictConfig, env: FlockingEnv) -> MADDPGLoss:
-    """Actors, centralized critics and the MADDPG loss (with target networks) for ``env``'s specs."""
-    obs_dim = env.observation_spec["agents", "observation"].shape[-1]
+    """Actors, centralized critics and the MADDPG loss (with target networks) for ``env``'s specs.
+
+    ``model.name`` picks the networks: ``mlp`` (per-robot MLPs, shared with ``algorithm.parameter_sharing``) or
+    ``deepsets`` (one set actor and one pooled critic for every robot, whatever their number).
+    """
+    check_model(cfg)
     action_spec = env.full_action_spec["agents", "action"]
+    action_spec = action_spec[0] if action_spec.ndim > 2 else action_spec
+    n_agents = action_spec.shape[-2]
+    if model_name(cfg) in SET_MODELS:
+        actor, critic = _set_networks(cfg, env, action_spec)
+    else:
+        actor, critic = _mlp_networks(cfg, env, action_spec)
+    return MADDPGLoss(actor, critic, gamma=cfg.algorithm.gamma, actor_regularization=cfg.algorithm.actor_regularization,
+                      n_agents=n_agents)
+
+
+def _mlp_networks(cfg: DictConfig, env: FlockingEnv, action_spec: TensorSpec) -> tuple[nn.Module, nn.Module]:
+    """The paper's networks: an MLP per robot over its flat observation, and a centralized critic MLP per robot."""
+    obs_dim = env.observation_spec["agents", "observation"].shape[-1]
     n_agents, action_dim = action_spec.shape[-2:]
     sharing = cfg.algorithm.parameter_sharing
     actor = make_maddpg_actor(
-        action_spec[0] if action_spec.ndim > 2 else action_spec, obs_dim, share_params=sharing,
+        action_spec, obs_dim, share_params=sharing,
         depth=cfg.model.actor.depth, num_cells=cfg.model.actor.num_cells,
         activation_class=_activation(cfg.model.actor.activation), device=env.device,
     )
@@ -70,7 +89,22 @@ def make_loss(cfg: DictConfig, env: FlockingEnv) -> MADDPGLoss:
         depth=cfg.model.critic.depth, num_cells=cfg.model.critic.num_cells,
         activation_class=_activation(cfg.model.critic.activation), device=env.device,
     )
-    return MADDPGLoss(actor, critic, gamma=cfg.algorithm.gamma, actor_regularization=cfg.algorithm.actor_regularization)
+    return actor, critic
+
+
+def _set_networks(cfg: DictConfig, env: FlockingEnv, action_spec: TensorSpec) -> tuple[nn.Module, nn.Module]:
+    """One permutation-invariant actor and one pooled critic for all robots; neighbours within ``env.rho_c``."""
+    encoder = cfg.model.set_encoder
+
+    def widths(network: DictConfig) -> dict[str, Any]:
+        return {"encoder_depth": encoder.depth, "encoder_cells": encoder.num_cells, "pooling": encoder.pooling,
+                "head_depth": network.depth, "head_cells": network.num_cells,
+                "activation_class": _activation(network.activation), "device": env.device}
+
+    rho_c = env.config.rho_c
+    actor = make_set_actor(action_spec, rho_c=rho_c, **widths(cfg.model.actor))
+    critic = make_set_critic(action_spec.shape[-1], rho_c=rho_c, **widths(cfg.model.critic))
+    return actor, critic
 
 
 def make_optimizers(cfg: DictConfig, loss: MADDPGLoss) -> MADDPGOptimizers:
