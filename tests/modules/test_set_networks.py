@@ -64,7 +64,8 @@ def permuted(state: dict[str, torch.Tensor], robots: torch.Tensor | None = None,
     if robots is not None:
         out["pos"], out["vel"] = state["pos"][:, robots], state["vel"][:, robots]
     if obstacles is not None:
-        out["obstacle_pos"], out["obstacle_vel"] = state["obstacle_pos"][:, obstacles], state["obstacle_vel"][:, obstacles]
+        out["obstacle_pos"] = state["obstacle_pos"][:, obstacles]
+        out["obstacle_vel"] = state["obstacle_vel"][:, obstacles]
     return out
 
 
