@@ -277,12 +277,13 @@ class FlockingEnv(EnvBase):
         self._kernel_steps += 1
         if self._compile_at_step is not None and self._kernel_steps > self._compile_at_step:
             self._compile_at_step = None
+            compiled = self._compiled_stepper()
             try:
-                result = self._compiled_stepper()(*state)
+                result = compiled(*state)  # the first call compiles
             except Exception as error:  # noqa: BLE001 - a failed compile must not end a run: eager computes the same
                 logger.warning("torch.compile of the step kernel failed (%s); FlockingEnv stays eager", error)
             else:
-                self._stepper = self._compiled_stepper()
+                self._stepper = compiled
                 return result
         return self._stepper(*state)
 

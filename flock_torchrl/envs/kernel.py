@@ -157,7 +157,7 @@ def cached_compiled_stepper(
     ``dynamic=False`` specialises the kernel to its shapes; a second env of the same config and ``num_envs``
     gets the same compiled function and so never recompiles.
     """
-    key = (config, num_envs, str(device), dtype)
+    key = _kernel_key(config, num_envs, device, dtype)
     if key not in _COMPILED_STEPPERS:
         _COMPILED_STEPPERS[key] = make_stepper(topology, config, compile=True)
     return _COMPILED_STEPPERS[key]
@@ -165,7 +165,11 @@ def cached_compiled_stepper(
 
 def is_cached(config: FlockingConfig, num_envs: int, device: torch.device, dtype: torch.dtype) -> bool:
     """Whether :func:`cached_compiled_stepper` already holds a kernel of this config and shape."""
-    return (config, num_envs, str(device), dtype) in _COMPILED_STEPPERS
+    return _kernel_key(config, num_envs, device, dtype) in _COMPILED_STEPPERS
+
+
+def _kernel_key(config: FlockingConfig, num_envs: int, device: torch.device, dtype: torch.dtype) -> tuple:
+    return config, num_envs, str(device), dtype
 
 
 def can_compile(device: torch.device) -> bool:
