@@ -79,22 +79,24 @@ def obstacle_count(n_robots: int, observation_dim: int) -> int:
     return rest // OBSTACLE_FEATURES
 
 
-def split_observation(observation: torch.Tensor, rho_c: float) -> ObservationSets:
-    """Reads ``[*B, N, F]`` flat observations as own features, a neighbour set and an obstacle set.
+def split_observation(observation: torch.Tensor, rho_c: float, n_robots: int | None = None) -> ObservationSets:
+    """Reads ``[*B, R, F]`` flat observations as own features, a neighbour set and an obstacle set.
 
     The other robots' block is ``2(N-1)`` relative positions (x, y per robot) followed by ``2(N-1)``
     relative velocities; each obstacle block is (position, velocity, seen flag).
 
     Args:
-        observation: ``[*B, N, F]`` with ``F = 6 + 4(N-1) + 5M``.
+        observation: ``[*B, R, F]`` with ``F = 6 + 4(N-1) + 5M``: the rows of ``R`` robots of a flock of ``N``.
         rho_c: communication range; a neighbour is in range when its distance is at most ``rho_c``.
+        n_robots: the flock size ``N``; by default ``R`` (every robot's row is given). Pass it to read the rows
+            of some robots only, e.g. ``observation[..., i:i + 1, :]``.
 
     Examples:
         >>> sets = split_observation(torch.zeros(7, 3, 6 + 4 * 2 + 5 * 4), rho_c=0.2)
         >>> tuple(sets.neighbours.shape), tuple(sets.obstacles.shape), bool(sets.obstacle_mask.any())
         ((7, 3, 2, 4), (7, 3, 4, 5), False)
     """
-    n = observation.shape[-2]
+    n = observation.shape[-2] if n_robots is None else n_robots
     m = obstacle_count(n, observation.shape[-1])
     batch = observation.shape[:-1]
     others = n - 1
@@ -124,11 +126,12 @@ def other_robot_index(n: int, device: torch.device | str | None = None) -> torch
     return slot + (slot >= torch.arange(n, device=device).unsqueeze(1)).long()
 
 
-def masked_pool(elements: torch.Tensor, mask: torch.Tensor, pooling: str) -> torch.Tensor:
+def masked_pool(elements: torch.Tensor, mask: torch.Tensor | None, pooling: str) -> torch.Tensor:
     """Pools ``[*, K, H]`` over the elements where ``mask`` ``[*, K]`` holds; an empty set pools to zeros.
 
     ``mean`` averages the kept elements, ``max`` takes their feature-wise maximum, ``mean_max`` concatenates
-    both (``[*, 2H]``). Masked-out elements contribute exactly nothing, whatever their values.
+    both (``[*, 2H]``). Masked-out elements contribute exactly nothing, whatever their finite values.
+    ``mask=None`` keeps every element.
 
     Examples:
         >>> x = torch.tensor([[[1.0], [3.0], [100.0]]])
@@ -137,20 +140,32 @@ def masked_pool(elements: torch.Tensor, mask: torch.Tensor, pooling: str) -> tor
     """
     if pooling not in POOLINGS:
         raise ValueError(f"pooling must be one of {list(POOLINGS)}, got {pooling!r}")
-    kept = mask.unsqueeze(-1)
+    if elements.shape[-2] == 0:
+        width = elements.shape[-1] * (2 if pooling == "mean_max" else 1)
+        return elements.new_zeros(*elements.shape[:-2], width)
+    if mask is None:
+        return _pool_all(elements, pooling)
+    # A multiply and an add broadcast the [*, K, 1] mask far faster than torch.where over [*, K, H] on CPU; both
+    # give the same values: x * 1 = x and x + 0 = x exactly, x * 0 = 0, x - inf = -inf for finite x.
+    kept = mask.unsqueeze(-1).to(elements.dtype)
     count = kept.sum(-2)
     pooled = []
     if pooling in ("mean", "mean_max"):
-        total = torch.where(kept, elements, torch.zeros((), dtype=elements.dtype, device=elements.device)).sum(-2)
-        pooled.append(total / count.clamp(min=1))
+        pooled.append((elements * kept).sum(-2) / count.clamp(min=1))
     if pooling in ("max", "mean_max"):
-        if elements.shape[-2] == 0:
-            pooled.append(elements.new_zeros(*elements.shape[:-2], elements.shape[-1]))
-        else:
-            floor = torch.tensor(float("-inf"), dtype=elements.dtype, device=elements.device)
-            largest = torch.where(kept, elements, floor).amax(-2)
-            pooled.append(torch.where(count > 0, largest, torch.zeros_like(largest)))
+        floor = torch.zeros_like(kept).masked_fill_(kept == 0, float("-inf"))
+        largest = (elements + floor).amax(-2)
+        pooled.append(torch.where(count > 0, largest, torch.zeros((), dtype=largest.dtype, device=largest.device)))
     return torch.cat(pooled, dim=-1)
+
+
+def _pool_all(elements: torch.Tensor, pooling: str) -> torch.Tensor:
+    """The unmasked pool of a non-empty ``[*, K, H]`` set."""
+    if pooling == "mean":
+        return elements.mean(-2)
+    if pooling == "max":
+        return elements.amax(-2)
+    return torch.cat([elements.mean(-2), elements.amax(-2)], dim=-1)
 
 
 def _element_mlp(in_features: int, depth: int, num_cells: int, activation_class: type[nn.Module],
@@ -184,7 +199,8 @@ class SetEncoder(nn.Module):
         self.element = _element_mlp(in_features, depth, num_cells, activation_class, device)
         self.pooled_dim = num_cells * (2 if pooling == "mean_max" else 1)
 
-    def forward(self, elements: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    def forward(self, elements: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+        """Encodes and pools ``[*, K, in]``; ``mask`` ``[*, K]`` (``None``: every element) picks what is pooled."""
         return masked_pool(self.element(elements), mask, self.pooling)
 
 
@@ -232,7 +248,18 @@ class DeepSetsActor(nn.Module):
 
     def forward(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``[*B, N, F]`` observations to actions and pre-squash outputs, each ``[*B, N, action_dim]``."""
-        sets = split_observation(observation, self.rho_c)
+        return self._act(observation, observation.shape[-2])
+
+    def agent_forward(self, observation: torch.Tensor, agent: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Robot ``agent``'s action and pre-squash output, each ``[*B, action_dim]``, from ``[*B, N, F]``.
+
+        The same values as ``forward(observation)`` at ``[..., agent, :]``, at the cost of one robot instead of ``N``.
+        """
+        action, param = self._act(observation[..., agent : agent + 1, :], observation.shape[-2])
+        return action.squeeze(-2), param.squeeze(-2)
+
+    def _act(self, rows: torch.Tensor, n_robots: int) -> tuple[torch.Tensor, torch.Tensor]:
+        sets = split_observation(rows, self.rho_c, n_robots)
         features = torch.cat([sets.own, self.neighbours(sets.neighbours, sets.neighbour_mask),
                               self.obstacles(sets.obstacles, sets.obstacle_mask)], dim=-1)
         param = self.head(features)
@@ -278,13 +305,20 @@ class PooledCritic(nn.Module):
 
     def forward(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """``[*B, N, F]`` observations and ``[*B, N, action_dim]`` actions to values ``[*B, N, 1]``."""
-        sets = split_observation(observation, self.rho_c)
-        index = other_robot_index(observation.shape[-2], observation.device)
-        own_and_action = torch.cat([sets.own, action], dim=-1)
+        return self._values(observation, action, slice(None))
+
+    def agent_forward(self, observation: torch.Tensor, action: torch.Tensor, agent: int) -> torch.Tensor:
+        """Robot ``agent``'s value ``Q_agent(s, a)``, ``[*B, 1]``: ``forward(...)[..., agent, :]`` at one robot's cost."""
+        return self._values(observation, action, slice(agent, agent + 1)).squeeze(-2)
+
+    def _values(self, observation: torch.Tensor, action: torch.Tensor, rows: slice) -> torch.Tensor:
+        n = observation.shape[-2]
+        sets = split_observation(observation[..., rows, :], self.rho_c, n)
+        index = other_robot_index(n, observation.device)[rows]
+        own_and_action = torch.cat([observation[..., :OWN_FEATURES], action], dim=-1)
         others = torch.cat([sets.neighbours, sets.neighbour_mask.unsqueeze(-1).to(observation.dtype),
-                            own_and_action[..., index, :]], dim=-1)  # [*B, N, N-1, 4 + 1 + 6 + A]
-        everyone = torch.ones(others.shape[:-1], dtype=torch.bool, device=observation.device)
-        features = torch.cat([own_and_action, self.others(others, everyone),
+                            own_and_action[..., index, :]], dim=-1)  # [*B, R, N-1, 4 + 1 + 6 + A]
+        features = torch.cat([own_and_action[..., rows, :], self.others(others, None),
                               self.obstacles(sets.obstacles, sets.obstacle_mask)], dim=-1)
         return self.head(features)
 

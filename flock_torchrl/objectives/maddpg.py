@@ -17,9 +17,11 @@ from torchrl.objectives.utils import ValueEstimators
 
 from flock_torchrl.objectives.maddpg_networks import (
     AgentwiseNetworks,
+    SetNetworks,
     TensorDictNetworks,
     find_n_agents,
     project_modules,
+    project_set_modules,
 )
 
 __all__ = ["MADDPGLoss"]
@@ -247,9 +249,7 @@ class MADDPGLoss(LossModule):
         self.actor_network_params.to_module(self.actor_network)
         self.value_network_params.to_module(self.value_network)
         # a plain attribute (not a submodule): the parameters it reaches are already owned by the *_params above
-        self.__dict__["_agent_nets"] = (
-            AgentwiseNetworks(self, *project) if project is not None else TensorDictNetworks(self, n_agents)
-        )
+        self.__dict__["_agent_nets"] = _evaluator(self, actor_network, value_network, project, n_agents)
         self._in_keys = None
         self._set_derived_keys()
 
@@ -257,6 +257,11 @@ class MADDPGLoss(LossModule):
     def uses_agentwise_networks(self) -> bool:
         """Whether the loss runs the project's per-agent networks one agent at a time (the fast path)."""
         return isinstance(self._agent_nets, AgentwiseNetworks)
+
+    @property
+    def uses_set_networks(self) -> bool:
+        """Whether the loss evaluates one agent's row of the project's shared set networks (their fast path)."""
+        return isinstance(self._agent_nets, SetNetworks)
 
     # ------------------------------------------------------------------ keys
     def _forward_value_estimator_keys(self, **kwargs: Any) -> None:
@@ -464,6 +469,16 @@ class MADDPGLoss(LossModule):
         out = super().load_state_dict(state_dict, *args, **kwargs)
         self._erase_cache()
         return out
+
+
+def _evaluator(
+    loss: MADDPGLoss, actor_network: nn.Module, value_network: nn.Module, project: tuple | None, n_agents: int
+) -> AgentwiseNetworks | SetNetworks | TensorDictNetworks:
+    """The fastest evaluator that fits the networks: per-agent MLPs, shared set networks, or any TensorDictModule."""
+    if project is not None:
+        return AgentwiseNetworks(loss, *project)
+    sets = project_set_modules(actor_network, value_network)
+    return SetNetworks(loss, *sets) if sets is not None else TensorDictNetworks(loss, n_agents)
 
 
 def _resolve_n_agents(

@@ -1,10 +1,13 @@
 """How :class:`~flock_torchrl.objectives.MADDPGLoss` evaluates agent ``i``'s actor and critic.
 
-Two evaluators share one interface:
+Three evaluators share one interface:
 
 * :class:`AgentwiseNetworks`, for the project's own modules (a :class:`~flock_torchrl.modules.TanhBoundedActor`
   and a :class:`~flock_torchrl.modules.CentralizedCritic`): it runs agent ``i``'s network alone
   (``agent_forward``) with the online, target or detached tensors of that agent only.
+* :class:`SetNetworks`, for the project's set networks (a :class:`~flock_torchrl.modules.DeepSetsActor` and a
+  :class:`~flock_torchrl.modules.PooledCritic`, one set of weights for every agent): it evaluates agent ``i``'s
+  row of each network only (``agent_forward``), so a loss for agent ``i`` costs one robot's row, not ``N``.
 * :class:`TensorDictNetworks`, for any actor and critic ``TensorDictModule`` (TorchRL's ``Actor``,
   ``ProbabilisticActor`` with ``TanhDelta``, ``ValueOperator`` over a ``MultiAgentMLP``, ...): it runs the
   whole network on the keys it reads and takes agent ``i``'s slice of what it writes, swapping target or
@@ -27,11 +30,13 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from flock_torchrl.modules.actors import TanhBoundedActor
 from flock_torchrl.modules.critics import CentralizedCritic
+from flock_torchrl.modules.set_networks import DeepSetsActor, PooledCritic
 
 if TYPE_CHECKING:
     from flock_torchrl.objectives.maddpg import MADDPGLoss
 
-__all__ = ["AgentwiseNetworks", "TensorDictNetworks", "find_n_agents", "project_modules"]
+__all__ = ["AgentwiseNetworks", "SetNetworks", "TensorDictNetworks", "find_n_agents", "project_modules",
+           "project_set_modules"]
 
 _TARGET_CACHE = "_cache_agentwise_targets"  # LossModule erases "_cache*" attributes on .to() / dtype casts
 
@@ -50,6 +55,24 @@ def project_modules(
     """
     actor, critic = getattr(actor_network, "module", None), getattr(value_network, "module", None)
     if isinstance(actor, TanhBoundedActor) and isinstance(critic, CentralizedCritic):
+        return actor, critic
+    return None
+
+
+def project_set_modules(
+    actor_network: nn.Module, value_network: nn.Module
+) -> tuple[DeepSetsActor, PooledCritic] | None:
+    """The project's set actor and pooled critic inside the two networks, or ``None`` if either is something else.
+
+    Examples:
+        >>> from torchrl.data import Bounded
+        >>> from flock_torchrl.modules import make_set_actor, make_set_critic
+        >>> actor = make_set_actor(Bounded(-1.0, 1.0, shape=(3, 2)), rho_c=0.2)
+        >>> [type(m).__name__ for m in project_set_modules(actor, make_set_critic(2, rho_c=0.2))]
+        ['DeepSetsActor', 'PooledCritic']
+    """
+    actor, critic = getattr(actor_network, "module", None), getattr(value_network, "module", None)
+    if isinstance(actor, DeepSetsActor) and isinstance(critic, PooledCritic):
         return actor, critic
     return None
 
@@ -150,6 +173,64 @@ class AgentwiseNetworks:
         """Agent ``agent``'s online action and pre-squash output, each ``[*B, action_dim]``."""
         observation = tensordict.get(self.loss._key_observation)
         return self.actor.agent_forward(observation[..., agent, :], agent)
+
+
+class SetNetworks:
+    """Evaluates agent ``i``'s row of a :class:`DeepSetsActor` / :class:`PooledCritic` pair (shared weights).
+
+    Both networks hold one set of weights for every agent, so :meth:`actor_params` / :meth:`critic_params` are
+    the whole networks for every agent (parameter sharing), as for :class:`TensorDictNetworks`; but where that
+    evaluator runs a network for all ``N`` agents and slices agent ``i``, this one computes agent ``i``'s row
+    alone (``agent_forward``), which gives the same values. Only the target actions need every agent.
+    Target and detached parameters are swapped in with ``TensorDictParams.to_module``.
+
+    Args:
+        loss: the loss that owns the parameters (online and target) and the tensordict keys.
+        actor: the loss's set actor module. critic: the loss's pooled critic module.
+    """
+
+    def __init__(self, loss: MADDPGLoss, actor: DeepSetsActor, critic: PooledCritic) -> None:
+        self.loss, self.actor, self.critic = loss, actor, critic
+
+    def actor_params(self, agent: int) -> list[nn.Parameter]:
+        """Every parameter of the shared actor (the same list for every agent)."""
+        return _parameters(self.loss.actor_network_params)
+
+    def critic_params(self, agent: int) -> list[nn.Parameter]:
+        """Every parameter of the shared critic (the same list for every agent)."""
+        return _parameters(self.loss.value_network_params)
+
+    def network_in_keys(self) -> list[NestedKey]:
+        """The keys the networks read: the loss's observation and action keys."""
+        return [self.loss._key_observation, self.loss._key_action]
+
+    def target_next_action(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """Every agent's target action at the next observation, ``[*B, N, action_dim]``, without gradient."""
+        next_observation = tensordict.get(self.loss._key_next_observation)
+        with torch.no_grad(), self.loss.target_actor_network_params.to_module(self.loss.actor_network):
+            # row by row: the same values as one pass, but each row's activations stay in cache (~2x faster on CPU)
+            rows = [self.actor.agent_forward(next_observation, j)[0] for j in range(next_observation.shape[-2])]
+        return torch.stack(rows, dim=-2)
+
+    def target_value(self, tensordict: TensorDictBase, next_action: torch.Tensor, agent: int) -> torch.Tensor:
+        """Target ``Q'_agent`` at the next observations and ``next_action``, ``[*B, 1]`` (call under no_grad)."""
+        next_observation = tensordict.get(self.loss._key_next_observation)
+        with self.loss.target_value_network_params.to_module(self.loss.value_network):
+            return self.critic.agent_forward(next_observation, next_action, agent)
+
+    def value(
+        self, tensordict: TensorDictBase, action: torch.Tensor, agent: int, *, detach_params: bool = False
+    ) -> torch.Tensor:
+        """``Q_agent`` at the batch's observations and ``action`` ``[*B, N, action_dim]``, ``[*B, 1]``."""
+        observation = tensordict.get(self.loss._key_observation)
+        if not detach_params:
+            return self.critic.agent_forward(observation, action, agent)
+        with self.loss.value_network_params.detach().to_module(self.loss.value_network):
+            return self.critic.agent_forward(observation, action, agent)
+
+    def policy_action(self, tensordict: TensorDictBase, agent: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Agent ``agent``'s online action and pre-squash output, each ``[*B, action_dim]``."""
+        return self.actor.agent_forward(tensordict.get(self.loss._key_observation), agent)
 
 
 class TensorDictNetworks:
