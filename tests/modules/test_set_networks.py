@@ -1,6 +1,8 @@
 """The set networks against a brute-force observation builder: invariance, masking, any N, and MADDPG's losses."""
 from __future__ import annotations
 
+import copy
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -270,3 +272,60 @@ def test_an_optimizer_step_of_one_agent_moves_the_shared_policy() -> None:
     assert ((after - before).abs()[:, 1:] > 0).any()  # the other robots' actions move too: one policy
     out = loss(batch)
     assert torch.isfinite(out["loss_value"]) and batch["td_error"].shape == (K, 3)
+
+
+# ----------------------------------------------------------------------------- one robot's row (the fast path)
+def test_one_robots_row_is_that_robots_slice_of_the_whole_pass(actor: DeepSetsActor, critic: PooledCritic) -> None:
+    observation = flat_observation(flock(5, 3, seed=4))
+    action = torch.rand(K, 5, ACT) * 4 - 2
+    whole_action, whole_param = actor(observation)
+    whole_value = critic(observation, action)
+    for i in range(5):
+        row_action, row_param = actor.agent_forward(observation, i)
+        torch.testing.assert_close(row_action, whole_action[:, i], **CLOSE)
+        torch.testing.assert_close(row_param, whole_param[:, i], **CLOSE)
+        torch.testing.assert_close(critic.agent_forward(observation, action, i), whole_value[:, i], **CLOSE)
+
+
+def test_masked_pool_leaves_out_masked_elements_of_any_finite_value() -> None:
+    g = torch.Generator().manual_seed(5)
+    x, mask = torch.randn(4, 6, 3, generator=g), torch.rand(4, 6, generator=g) > 0.5
+    mask[0] = False  # an empty set
+    noisy = torch.where(mask.unsqueeze(-1), x, torch.full_like(x, -1e30))
+    for pooling in ("mean", "max", "mean_max"):
+        assert torch.equal(masked_pool(noisy, mask, pooling), masked_pool(x, mask, pooling))
+    assert torch.equal(masked_pool(x, None, "mean_max"), torch.cat([x.mean(-2), x.amax(-2)], -1))
+
+
+def generic_copy(loss: MADDPGLoss) -> MADDPGLoss:
+    """The same loss on the generic path: the whole networks run and agent i's slice is read."""
+    from flock_torchrl.objectives.maddpg_networks import TensorDictNetworks
+
+    generic = copy.deepcopy(loss)
+    generic.__dict__["_agent_nets"] = TensorDictNetworks(generic, loss.n_agents)
+    return generic
+
+
+def test_the_row_path_trains_as_the_generic_whole_network_path() -> None:
+    fast, batch = set_loss(n=4, m=3)
+    generic = generic_copy(fast)
+    assert fast.uses_set_networks and not generic.uses_set_networks
+    torch.testing.assert_close(fast.target_next_action(batch), generic.target_next_action(batch), **CLOSE)
+    optimizers = [MADDPGOptimizers(fast), MADDPGOptimizers(generic)]
+    for _ in range(2):  # two rounds of Algorithm 1 (robot by robot), the targets soft-updated in between
+        for agent in range(4):
+            outs = []
+            for loss, opt in zip((fast, generic), optimizers):
+                value_loss, abs_td = loss.value_loss(batch, agent)
+                opt.step_critic(agent, value_loss)
+                actor_loss = loss.actor_loss(batch, agent)
+                opt.step_actor(agent, actor_loss)
+                outs.append((value_loss.detach(), abs_td, actor_loss.detach()))
+            for a, b in zip(*outs):
+                torch.testing.assert_close(a, b, **CLOSE)
+        for loss in (fast, generic):
+            for target, online in ((loss.target_actor_network_params, loss.actor_network_params),
+                                   (loss.target_value_network_params, loss.value_network_params)):
+                target.lerp_(online.detach(), 0.5)
+    for a, b in zip(fast.parameters(), generic.parameters()):
+        torch.testing.assert_close(a, b, **CLOSE)
