@@ -119,16 +119,18 @@ def select_policy(
 
     if select not in SELECTIONS:
         raise ValueError(f"select must be one of {SELECTIONS}, got {select!r}")
-    bar, references = QualityBar(), {}
+    references = {}
     scores = {}
     for path in candidates:
         metrics = evaluate_checkpoint(path, episodes, seed)
         met, negative_shortfall, margin = 0, 0.0, 0.0
         if select == "bar":
-            scenario = load_checkpoint(path)["config"]["env"]["scenario"]
-            if scenario not in references:
-                references[scenario] = evaluate_baseline_for(path, "olfati_saber", episodes, seed)
-            met, negative_shortfall, margin = bar.score(metrics, references[scenario], scenario)
+            env = load_checkpoint(path)["config"]["env"]
+            flock = (env["scenario"], env["n_robots"])
+            if flock not in references:
+                references[flock] = evaluate_baseline_for(path, "olfati_saber", episodes, seed)
+            bar = QualityBar.for_flock(env["n_robots"])
+            met, negative_shortfall, margin = bar.score(metrics, references[flock], env["scenario"])
         scores[path] = (met, negative_shortfall, margin, metrics["episode_return"])
         logger.info("%s: %d criteria met, shortfall %.3f, margin %.3f, validation return %.2f", path, met,
                     -negative_shortfall, margin, metrics["episode_return"])

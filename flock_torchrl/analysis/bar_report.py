@@ -7,7 +7,10 @@ same episodes (``flock-eval``'s own evaluation loop: ``eval.seed`` 123, never us
 * success ≥ 0.95 (free), ≥ 0.90 (static), ≥ 0.85 (dynamic);
 * CCBRR ≤ 0.5 robot-pair-steps per episode;
 * CCBRO no higher than the Olfati-Saber controller's on the same episodes;
-* connectivity ≥ 0.95.
+* connectivity ≥ 0.95;
+
+and for a policy trained with more than three robots (``QualityBar.for_flock``), success ≥ 0.90 / 0.85 / 0.80,
+CCBRR ≤ 1.0 and connectivity ≥ 0.90.
 
 Prints a Markdown table with a pass/fail cell per criterion and writes ``benchmarks/results/quality_bar.json``
 (below the working directory). A checkpoint other than the shipped one can be checked with
@@ -22,6 +25,8 @@ Usage::
     python -m flock_torchrl.analysis.bar_report                  # 300 episodes, seed 123
     python -m flock_torchrl.analysis.bar_report --checkpoint free=runs/x/checkpoints/best.pt --out /tmp/q.json
     python -m flock_torchrl.analysis.bar_report --sets 10        # and 10 more sets of 300 (seeds 7001-7010)
+    python -m flock_torchrl.analysis.bar_report --scenarios free static \
+        --checkpoint free=pretrained:free_per_maddpg_n6 --checkpoint static=pretrained:static_per_maddpg_n6
 """
 from __future__ import annotations
 
@@ -38,8 +43,7 @@ from flock_torchrl.metrics import QualityBar
 from flock_torchrl.trainers.checkpoint import load_checkpoint
 
 RESULTS = Path("benchmarks") / "results" / "quality_bar.json"  # below the working directory, like flock-report's --out
-BAR = QualityBar()
-MIN_SUCCESS = BAR.min_success
+SCENARIOS = tuple(QualityBar().min_success)  # the scenarios the bar has thresholds for
 
 
 def check_scenario(scenario: str, checkpoint: str, episodes: int, seed: int) -> dict:
@@ -53,9 +57,12 @@ def check_scenario(scenario: str, checkpoint: str, episodes: int, seed: int) -> 
     payload = load_checkpoint(resolve_checkpoint(checkpoint))
     learned = evaluate_checkpoint(checkpoint, episodes, seed)
     reference = evaluate_baseline_for(checkpoint, "olfati_saber", episodes, seed)
-    passed = BAR.criteria(learned, reference, scenario)
-    return {"checkpoint": checkpoint, "trained_episodes": payload["counters"]["episodes"],
-            "learned": learned, "olfati_saber": reference, "passed": passed, "all_passed": all(passed.values())}
+    n_robots = payload["config"]["env"]["n_robots"]
+    bar = QualityBar.for_flock(n_robots)
+    passed = bar.criteria(learned, reference, scenario)
+    return {"checkpoint": checkpoint, "trained_episodes": payload["counters"]["episodes"], "n_robots": n_robots,
+            "min_success": bar.min_success[scenario], "learned": learned, "olfati_saber": reference,
+            "passed": passed, "all_passed": all(passed.values())}
 
 
 def markdown_table(results: dict[str, dict]) -> str:
@@ -68,7 +75,7 @@ def markdown_table(results: dict[str, dict]) -> str:
             return "✓" if ok[key] else "✗"
 
         lines.append(
-            f"| {scenario} | {m['success']:.3f} {mark('success')} (≥ {MIN_SUCCESS[scenario]}) "
+            f"| {scenario} | {m['success']:.3f} {mark('success')} (≥ {r['min_success']}) "
             f"| {m['ccbrr']:.2f} {mark('ccbrr')} | {m['ccbro']:.2f} {mark('ccbro')} ({ref['ccbro']:.2f}) "
             f"| {m['connectivity']:.3f} {mark('connectivity')} | {'yes' if r['all_passed'] else 'no'} |"
         )
@@ -118,6 +125,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--checkpoint", action="append", default=[], metavar="SCENARIO=PATH",
                         help="check PATH instead of the shipped policy of SCENARIO (repeatable)")
+    parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=SCENARIOS,
+                        help="the scenarios to check (default: all three)")
     parser.add_argument("--sets", type=int, default=0, help="repeat on this many more fresh episode sets")
     parser.add_argument("--sets-seed", type=int, default=7001, help="env seed of the first extra set")
     parser.add_argument("--out", type=Path, default=RESULTS)
@@ -125,11 +134,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1 or args.sets < 0:
         parser.error(f"--episodes must be >= 1 and --sets >= 0, got {args.episodes} and {args.sets}")
     torch.set_num_threads(args.threads)
-    checkpoints = {s: f"pretrained:{s}_per_maddpg" for s in MIN_SUCCESS}
+    checkpoints = {s: f"pretrained:{s}_per_maddpg" for s in args.scenarios}
     for item in args.checkpoint:
         scenario, sep, path = item.partition("=")
-        if not sep or scenario not in MIN_SUCCESS:
-            parser.error(f"--checkpoint wants SCENARIO=PATH with SCENARIO in {sorted(MIN_SUCCESS)}, got {item!r}")
+        if not sep or scenario not in args.scenarios:
+            parser.error(f"--checkpoint wants SCENARIO=PATH with SCENARIO in {sorted(args.scenarios)}, got {item!r}")
         checkpoints[scenario] = path
     results = {s: check_scenario(s, c, args.episodes, args.seed) for s, c in checkpoints.items()}
     table = markdown_table(results)

@@ -2,7 +2,9 @@
 
 The bar, for the shipped PER-MADDPG policies: success ≥ 0.95 (free), ≥ 0.90 (static), ≥ 0.85 (dynamic);
 CCBRR ≤ 0.5 pair-steps per episode; CCBRO no higher than the Olfati-Saber controller's on the same episodes;
-connectivity ≥ 0.95. ``python -m flock_torchrl.analysis.bar_report`` checks it on the test episodes;
+connectivity ≥ 0.95. Flocks of more than three robots (:meth:`QualityBar.for_flock`) are held to success ≥ 0.90
+(free), ≥ 0.85 (static), ≥ 0.80 (dynamic), CCBRR ≤ 1.0 and connectivity ≥ 0.90: more pairs can collide and more
+links can break. ``python -m flock_torchrl.analysis.bar_report`` checks it on the test episodes;
 ``flock-export --select bar`` and the trainer's ``best.pt`` (``train.best_by=bar``) use :meth:`QualityBar.score` to
 choose among checkpoints on validation episodes.
 """
@@ -20,6 +22,12 @@ def _issue_min_success() -> dict[str, float]:
     return {"free": 0.95, "static": 0.90, "dynamic": 0.85}
 
 
+PAPER_FLOCK = 3  # the bar's defaults are for the paper's three robots
+# N > 3: success and connectivity 0.05 lower (dynamic: ours, by the same step), twice the robot-contact budget
+_LARGE_FLOCK = {"min_success": {"free": 0.90, "static": 0.85, "dynamic": 0.80}, "max_ccbrr": 1.0,
+                "min_connectivity": 0.90}
+
+
 @dataclass(frozen=True)
 class QualityBar:
     """Thresholds of the bar; the defaults are the bar the shipped policies are held to.
@@ -34,6 +42,16 @@ class QualityBar:
     min_success: Mapping[str, float] = field(default_factory=_issue_min_success)
     max_ccbrr: float = 0.5
     min_connectivity: float = 0.95
+
+    @classmethod
+    def for_flock(cls, n_robots: int) -> QualityBar:
+        """The bar for a flock of ``n_robots``: the defaults up to three robots, the larger-flock bar above.
+
+        Examples:
+            >>> QualityBar.for_flock(3) == QualityBar(), QualityBar.for_flock(6).max_ccbrr
+            (True, 1.0)
+        """
+        return cls() if n_robots <= PAPER_FLOCK else cls(**_LARGE_FLOCK)
 
     def criteria(self, learned: Mapping[str, float], reference: Mapping[str, float], scenario: str) -> dict[str, bool]:
         """Which criteria ``learned`` meets; ``reference`` is Olfati-Saber's metrics on the same episodes."""

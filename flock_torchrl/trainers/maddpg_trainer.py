@@ -296,7 +296,7 @@ class MADDPGTrainer:
             with torch.no_grad():
                 rollout = self.eval_env.rollout(self.cfg.env.max_steps, OlfatiSaberController(self.eval_env.config))
             self._reference = episode_metrics(rollout, self.eval_env.config)
-        score = QualityBar().score(metrics, self._reference, self.cfg.env.scenario)
+        score = QualityBar.for_flock(self.cfg.env.n_robots).score(metrics, self._reference, self.cfg.env.scenario)
         self.logger.log_scalars({"eval/bar_criteria_met": float(score[0]), "eval/bar_margin": score[2]},
                                 step=self.counters.episodes)
         return score

@@ -63,3 +63,13 @@ def test_margin_prefers_the_candidate_further_from_every_threshold():
     clear = {"success": 0.95, "ccbrr": 0.3, "ccbro": 0.75, "connectivity": 0.99}
     assert bar.shortfall(close, reference, "static") == bar.shortfall(clear, reference, "static") == 0.0
     assert bar.margin(clear, reference, "static") > bar.margin(close, reference, "static")
+
+
+def test_a_larger_flock_is_held_to_the_larger_flock_bar():
+    six = {"success": 0.87, "ccbrr": 0.9, "ccbro": 1.0, "connectivity": 0.92}
+    reference = {"ccbro": 1.0}
+    assert QualityBar.for_flock(3) == QualityBar() and QualityBar.for_flock(2) == QualityBar()
+    assert not any(QualityBar.for_flock(3).criteria(six, reference, "static")[k] for k in ("success", "ccbrr"))
+    assert all(QualityBar.for_flock(6).criteria(six, reference, "static").values())
+    assert not QualityBar.for_flock(6).criteria(six, reference, "free")["success"]  # free wants 0.90
+    assert QualityBar.for_flock(20).min_success == {"free": 0.90, "static": 0.85, "dynamic": 0.80}
