@@ -10,6 +10,8 @@ For each N, in one run:
   batches of 1024, N critic and actor steps, priority updates, soft update) at ``env.n_robots=N``, median over
   rounds after a short fill of a ``--capacity`` buffer (smaller than training's 1e6, whose storage would not fit
   in memory at N = 20), and the ratio to N = 3;
+* ``set_round_ms``: the same for the shared set policy's recipe (``model=deepsets algorithm.batch_size=512``: one
+  DeepSets actor and one pooled critic for all robots, N prioritized batches of 512);
 * the Olfati-Saber controller's metrics on ``free`` and ``static`` (fresh episodes of ``--eval-seed``).
 
 One torch thread; the clock is the process CPU time (``time.process_time``), which other jobs on a shared machine do
@@ -39,6 +41,7 @@ from flock_torchrl.policies import OlfatiSaberController
 
 RESULTS = Path(__file__).parent / "results" / "scaling.json"
 METRICS = ("success", "ccbrr", "ccbro", "connectivity")
+SET_RECIPE = ("model=deepsets", "algorithm.batch_size=512")  # the shared set policy's training recipe
 
 
 def env_steps_per_second(n_robots: int, num_envs: int, steps: int, repeats: int) -> float:
@@ -56,12 +59,12 @@ def env_steps_per_second(n_robots: int, num_envs: int, steps: int, repeats: int)
     return statistics.median(rates)
 
 
-def round_milliseconds(n_robots: int, rounds: int, capacity: int) -> float:
+def round_milliseconds(n_robots: int, rounds: int, capacity: int, overrides: tuple[str, ...] = ()) -> float:
     """Median CPU milliseconds of ``MADDPGTrainer.update_round`` at ``n_robots``, after a minimal buffer fill."""
     from flock_torchrl.trainers.maddpg_trainer import MADDPGTrainer
 
     cfg = compose([f"env.n_robots={n_robots}", f"replay.capacity={capacity}", "logger=none", "train.progress=false",
-                   "num_threads=1"])
+                   "num_threads=1", *overrides])
     with tempfile.TemporaryDirectory() as run_dir:
         trainer = MADDPGTrainer(cfg, Path(run_dir))
         while len(trainer.buffer) < cfg.algorithm.batch_size:
@@ -107,6 +110,7 @@ def main() -> None:
             "target_clearance": round(config.target_clearance, 4),
             "env_steps_per_s": round(env_steps_per_second(n, args.num_envs, args.steps, args.repeats)),
             "round_ms": round(round_milliseconds(n, args.rounds, args.capacity), 2),
+            "set_round_ms": round(round_milliseconds(n, args.rounds, args.capacity, SET_RECIPE), 2),
             "controller": {s: controller_metrics(n, s, args.episodes, args.eval_seed) for s in ("free", "static")},
         }
         rows.append(row)
@@ -115,14 +119,17 @@ def main() -> None:
     for row in rows:
         row["env_ratio_to_first"] = round(row["env_steps_per_s"] / reference["env_steps_per_s"], 3)
         row["round_ratio_to_first"] = round(row["round_ms"] / reference["round_ms"], 3)
+        row["set_round_ratio_to_first"] = round(row["set_round_ms"] / reference["set_round_ms"], 3)
 
     first = rows[0]["n_robots"]
-    header = f"| N | ρ_g(N) | env-steps/s ({args.num_envs} envs) | × N={first} | ms / round | × N={first} |"
+    header = (f"| N | ρ_g(N) | env-steps/s ({args.num_envs} envs) | × N={first} | ms / round (MLPs) | × N={first} "
+              f"| ms / round (set policy) | × N={first} |")
     print(header)
-    print("|---:|---:|---:|---:|---:|---:|")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
     for row in rows:
         print(f"| {row['n_robots']} | {row['goal_radius']:.3f} | {row['env_steps_per_s']:,} | "
-              f"{row['env_ratio_to_first']:.2f} | {row['round_ms']:.1f} | {row['round_ratio_to_first']:.2f} |")
+              f"{row['env_ratio_to_first']:.2f} | {row['round_ms']:.1f} | {row['round_ratio_to_first']:.2f} | "
+              f"{row['set_round_ms']:.1f} | {row['set_round_ratio_to_first']:.2f} |")
     print("\n| N | scenario | success | CCBRR | CCBRO | connectivity |  (Olfati-Saber)")
     print("|---:|---|---:|---:|---:|---:|")
     for row in rows:

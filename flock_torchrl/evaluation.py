@@ -189,37 +189,41 @@ def evaluate(
 
 
 def _checkpoint_episodes(
-    path: str | Path, episodes: int, seed: int, device: str
+    path: str | Path, episodes: int, seed: int, device: str, env_overrides: dict[str, Any] | None = None
 ) -> tuple[dict[str, Any], DictConfig, DictConfig, FlockingEnv]:
     """The payload of ``path`` and the env / eval configs of ``episodes`` fresh episodes of seed ``seed`` in the
-    env it was trained in, with a one-env probe of that env (to build a policy against its specs)."""
+    env it was trained in (with ``env_overrides`` on top), with a one-env probe of that env (to build a policy
+    against its specs)."""
     payload = load_checkpoint(resolve_checkpoint(str(path)), map_location=device)
-    env_cfg = OmegaConf.create(payload["config"]["env"])
+    env_cfg = OmegaConf.merge(OmegaConf.create(payload["config"]["env"]), env_overrides or {})
     eval_cfg = OmegaConf.create({"episodes": episodes, "num_envs": episodes, "seed": seed})
     return payload, env_cfg, eval_cfg, make_env(env_cfg, num_envs=1, seed=seed, device=device)
 
 
-def evaluate_checkpoint(path: str | Path, episodes: int, seed: int, device: str = "cpu") -> dict[str, float]:
+def evaluate_checkpoint(
+    path: str | Path, episodes: int, seed: int, device: str = "cpu", env_overrides: dict[str, Any] | None = None
+) -> dict[str, float]:
     """Mean metrics of a checkpoint's deterministic policy on ``episodes`` fresh episodes of env seed ``seed``,
-    in the env it was trained in.
+    in the env it was trained in, changed by ``env_overrides`` (e.g. ``{"n_robots": 10}`` for a set policy).
 
     Examples:
         >>> evaluate_checkpoint("pretrained:free_per_maddpg", episodes=2, seed=0)["episodes"]
         2
     """
-    payload, env_cfg, eval_cfg, probe = _checkpoint_episodes(path, episodes, seed, device)
+    payload, env_cfg, eval_cfg, probe = _checkpoint_episodes(path, episodes, seed, device, env_overrides)
     return evaluate(load_policy(payload, probe), env_cfg, eval_cfg, device)[0]
 
 
 def evaluate_baseline_for(
-    path: str | Path, name: str, episodes: int, seed: int, device: str = "cpu"
+    path: str | Path, name: str, episodes: int, seed: int, device: str = "cpu",
+    env_overrides: dict[str, Any] | None = None,
 ) -> dict[str, float]:
     """Mean metrics of baseline ``name`` (e.g. ``"olfati_saber"``) on the episodes that
-    :func:`evaluate_checkpoint` flies for the same ``path``, ``episodes`` and ``seed``.
+    :func:`evaluate_checkpoint` flies for the same ``path``, ``episodes``, ``seed`` and ``env_overrides``.
 
     Examples:
         >>> evaluate_baseline_for("pretrained:free_per_maddpg", "olfati_saber", episodes=2, seed=0)["episodes"]
         2
     """
-    _, env_cfg, eval_cfg, probe = _checkpoint_episodes(path, episodes, seed, device)
+    _, env_cfg, eval_cfg, probe = _checkpoint_episodes(path, episodes, seed, device, env_overrides)
     return evaluate(baseline_policy(name, probe, seed), env_cfg, eval_cfg, device)[0]

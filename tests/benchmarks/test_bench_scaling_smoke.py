@@ -21,5 +21,6 @@ def test_tiny_scaling_run_writes_a_row_per_flock_size(tmp_path: Path) -> None:
     assert [row["n_robots"] for row in rows] == [3, 6]
     assert [row["goal_radius"] for row in rows] == [0.125, 0.25]  # the corner lattice: 1 and 2 spacings of 0.125
     assert rows[0]["env_ratio_to_first"] == rows[0]["round_ratio_to_first"] == 1.0
-    assert all(row["env_steps_per_s"] > 0 and row["round_ms"] > 0 for row in rows)
+    assert all(row["env_steps_per_s"] > 0 and row["round_ms"] > 0 and row["set_round_ms"] > 0 for row in rows)
+    assert rows[0]["set_round_ratio_to_first"] == 1.0
     assert set(rows[1]["controller"]) == {"free", "static"}
