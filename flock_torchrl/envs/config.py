@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Callable
 
-from flock_torchrl.envs.scaling import goal_radius
+from flock_torchrl.envs.scaling import cohesion_neighbours, goal_radius
 
 OBSTACLE_ORDERS = ("index", "nearest")
 
@@ -165,6 +165,12 @@ class FlockingConfig:
         """How far obstacles spawn from the target: ``spawn_clearance``, widened by as much as the goal disk grows
         with N, so the room between the goal disk and the nearest obstacle is the same for every N."""
         return self.spawn_clearance + (self.goal_radius - self.rho_g)  # exactly spawn_clearance for N <= 3
+
+    @property
+    def cohesion_neighbours(self) -> int:
+        """How many of its nearest others each robot's cohesion reward reads: all ``N - 1`` for N ≤ 3, ``⌈N/2⌉``
+        above (:func:`flock_torchrl.envs.scaling.cohesion_neighbours`)."""
+        return cohesion_neighbours(self.n_robots)
 
     @property
     def dynamic_obstacles(self) -> bool:

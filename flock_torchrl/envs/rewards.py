@@ -77,19 +77,37 @@ def separation_term(
 
 
 def cohesion_term(
-    robot_dist: torch.Tensor, other_mask: torch.Tensor, rho_c: float, r_comm: float, cap: float | None = None
+    robot_dist: torch.Tensor, other_mask: torch.Tensor, rho_c: float, r_comm: float, cap: float | None = None,
+    neighbours: int | None = None,
 ) -> torch.Tensor:
     """Eq. (15) summed over the other robots j: ``r_comm`` if ``d_ij ≤ ρ_c`` else ``-(d_ij - ρ_c)``.
 
     ``cap`` (ours; ``None`` is the paper's eq. 15) bounds the penalty of one pair at ``-cap``, so a scattered
     flock early in training does not drown the goal signal while a weight high enough to hold the chain
-    is used.
+    is used. ``neighbours`` (ours; ``None`` or ``N - 1`` is eq. 15) sums over robot i's ``neighbours`` nearest
+    others only (:func:`flock_torchrl.envs.scaling.cohesion_neighbours`): all-pairs cohesion within ρ_c and
+    separation cannot both hold for more than a handful of robots.
     """
     excess = robot_dist - rho_c
     if cap is not None:
         excess = excess.clamp_max(cap)
     per_pair = torch.where(robot_dist <= rho_c, r_comm, -excess)
-    return (per_pair * other_mask).sum(1)
+    return (per_pair * nearest_others(robot_dist, other_mask, neighbours)).sum(1)
+
+
+def nearest_others(robot_dist: torch.Tensor, other_mask: torch.Tensor, k: int | None) -> torch.Tensor:
+    """``other_mask`` ``[N, N, 1]`` kept only for robot i's ``k`` nearest others j (ties kept), ``[N, N, B]``.
+
+    ``k=None`` or ``k ≥ N - 1`` returns ``other_mask`` itself (all others).
+    """
+    n = robot_dist.shape[0]
+    if k is None or k >= n - 1:
+        return other_mask
+    if k < 1:
+        raise ValueError(f"the number of cohesion neighbours must be >= 1 for {n} robots, got {k}")
+    others = robot_dist.masked_fill(other_mask == 0, float("inf"))
+    kth = others.kthvalue(k, dim=1, keepdim=True).values  # [N, 1, B]
+    return other_mask * (others <= kth).to(other_mask.dtype)
 
 
 def obstacle_term(
@@ -181,7 +199,8 @@ def reward_terms(
         "reward_separation": separation_term(
             robot_dist, other_mask, rho_n, r.r_avoid, config.rho_n, r.collision_cost
         ),
-        "reward_cohesion": cohesion_term(robot_dist, other_mask, rho_c, r.r_comm, r.cohesion_cap),
+        "reward_cohesion": cohesion_term(robot_dist, other_mask, rho_c, r.r_comm, r.cohesion_cap,
+                                         config.cohesion_neighbours),
         "reward_obstacle": obstacle_term(
             obstacle_dist, rho_o, r.r_obstacle, config.rho_o, r.obstacle_collision_cost, obstacle_ahead
         ),

@@ -107,3 +107,38 @@ def test_controller_spreads_six_robots_over_the_goal_disk() -> None:
         rollout = env.rollout(env.config.max_steps, OlfatiSaberController(env.config), break_when_any_done=False)
     metrics = episode_metrics(rollout, env.config)
     assert metrics["success"] >= 0.9 and metrics["ccbrr"] <= 1.0
+
+
+def brute_force_cohesion(pos: torch.Tensor, k: int, rho_c: float, r_comm: float, cap: float) -> torch.Tensor:
+    """Eq. (15) over robot i's k nearest others, pair by pair (ties broken by index; none occur here)."""
+    n = pos.shape[0]
+    out = torch.zeros(n)
+    for i in range(n):
+        dists = sorted((float((pos[i] - pos[j]).norm()), j) for j in range(n) if j != i)
+        for d, _ in dists[:k]:
+            out[i] += r_comm if d <= rho_c else -min(d - rho_c, cap)
+    return out
+
+
+@pytest.mark.parametrize("n, k", [(2, 1), (3, 2), (4, 2), (6, 3), (10, 5)])
+def test_cohesion_reads_the_half_flock_nearest_others(n: int, k: int) -> None:
+    env = FlockingEnv(num_envs=1, scenario="free", n_robots=n, seed=1)
+    assert env.config.cohesion_neighbours == k
+    env.reset()
+    g = torch.Generator().manual_seed(n)
+    robots = 0.3 * torch.rand(1, n, 2, generator=g) - 0.5  # some pairs within rho_c, some not
+    start = env.set_state(robot_pos=robots, robot_vel=torch.zeros_like(robots))
+    td = env.rollout(1, _Still(), auto_reset=False, tensordict=start)
+    r = env.config.reward
+    expected = brute_force_cohesion(robots[0], k, env.config.penalty_thresholds[1], r.r_comm, r.cohesion_cap)
+    torch.testing.assert_close(td["next", "agents", "info", "reward_cohesion"][0, 0, :, 0], expected)
+
+
+def test_the_cohesion_rule_keeps_a_split_flock_penalised() -> None:
+    # two triangles far apart: every robot has its 2 nearest in its own triangle, its 3rd across the gap
+    triangle = torch.tensor([[0.0, 0.0], [0.1, 0.0], [0.05, 0.0866]])
+    pos = torch.cat([triangle - 0.6, triangle + 0.2])
+    config = FlockingConfig(scenario="free", n_robots=6)
+    r, rho_c = config.reward, config.penalty_thresholds[1]
+    assert torch.all(brute_force_cohesion(pos, 2, rho_c, r.r_comm, r.cohesion_cap) > 0)  # a split would pay nothing
+    assert torch.all(brute_force_cohesion(pos, config.cohesion_neighbours, rho_c, r.r_comm, r.cohesion_cap) < 0)
