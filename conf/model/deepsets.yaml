@@ -12,8 +12,8 @@ model:
     num_cells: 64
     activation: relu
   set_encoder:      # one MLP per element (other robot, obstacle), then a masked pool over the set
-    depth: 0        # one linear layer + ReLU per element (4 to 13 features): the heads carry the depth; 1.3x faster
-                    # update rounds than one hidden layer at N = 6
+    depth: 1        # one hidden layer: how near a neighbour is, a radial function of its offset, takes one; a
+                    # single linear layer + ReLU per element (depth 0, 1.3x faster rounds) sees only half-planes
     num_cells: 64   # the encoding size of one element, as wide as the heads
     pooling: mean_max  # the mean keeps the flock's average, the max the nearest threat; both cost little
 algorithm:
