@@ -26,6 +26,7 @@ from flock_torchrl.trainers.checkpoint import migrate
 
 PRETRAINED = Path(__file__).resolve().parents[2] / "flock_torchrl" / "pretrained"
 NAMES = sorted(p.stem for p in PRETRAINED.glob("*.pt"))
+SIX_ROBOTS = ["free_per_maddpg_n6"]  # shared set policies trained with six robots
 PREFIX = "# command: flock-train "
 IGNORED = {"eval", "logger", "device", "num_threads", "resume", "checkpoint", "policy"}
 IGNORED_TRAIN = {"eval_every", "eval_episodes", "eval_seed", "checkpoint_every", "keep_checkpoints", "save_buffer",
@@ -47,8 +48,9 @@ def recorded_command(name: str) -> list[str]:
     return lines[0][len(PREFIX):].split()
 
 
-def test_all_six_shipped_policies_are_covered():
-    assert NAMES == [f"{s}_{a}" for s in ("dynamic", "free", "static") for a in ("maddpg", "per_maddpg")]
+def test_every_shipped_policy_is_covered():
+    three = [f"{s}_{a}" for s in ("dynamic", "free", "static") for a in ("maddpg", "per_maddpg")]
+    assert NAMES == sorted(three + SIX_ROBOTS)
 
 
 @pytest.mark.parametrize("name", NAMES)

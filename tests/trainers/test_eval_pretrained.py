@@ -14,7 +14,7 @@ from .conftest import run_cli
 
 SCENARIO = {name: name.split("_", 1)[0] for name in
             ("free_maddpg", "free_per_maddpg", "static_maddpg", "static_per_maddpg", "dynamic_maddpg",
-             "dynamic_per_maddpg")}
+             "dynamic_per_maddpg", "free_per_maddpg_n6")}
 EPISODES, SEED = 6, 123
 KEYS = ("success", "ccbrr", "ccbro", "connectivity", "mdbrt", "mdbrr", "episode_return")
 # Computed with the code before checkpoints were migrated and flock-eval applied overrides on top of the checkpoint's
@@ -29,7 +29,10 @@ REFERENCE = {
     "static_per_maddpg": (1.0, 0.0, 1.0, 1.0, 0.3422672, 0.148612, 33.816357),  # re-shipped; see below
     "dynamic_maddpg": (1.0, 0.0, 5.6666665, 1.0, 0.3229823, 0.1441329, 31.610861),
     "dynamic_per_maddpg": (1.0, 0.3333333, 2.1666667, 0.9388888, 0.3532403, 0.1480877, 11.658643),
+    "free_per_maddpg_n6": (1.0, 0.0, 0.0, 1.0, 0.3537336, 0.1790468, 40.156178),  # six robots; an AMD EPYC
 }
+# The six-robot set policy flown zero-shot with ten robots, computed the same way with env_overrides={"n_robots": 10}
+REFERENCE_N10 = (0.8333333, 16.5, 0.0, 1.0, 0.3762479, 0.2181994, -12.238675)
 
 
 # The counts and fractions (success, CCBRR, CCBRO, connectivity) must match exactly. The means of distances and the
@@ -78,6 +81,11 @@ def test_flock_eval_flies_every_shipped_policy_in_its_env(compose_config, tmp_pa
 def test_a_no_op_override_gives_identical_metrics(compose_config, tmp_path, name, override):
     metrics = eval_in_process(compose_config, tmp_path, name, override)
     assert matches_reference(metrics, REFERENCE[name]), as_reference(metrics)
+
+
+def test_flock_eval_flies_the_six_robot_policy_with_ten(compose_config, tmp_path):
+    metrics = eval_in_process(compose_config, tmp_path, "free_per_maddpg_n6", "env.n_robots=10")
+    assert matches_reference(metrics, REFERENCE_N10), as_reference(metrics)
 
 
 def test_overrides_apply_on_top_of_the_checkpoint_env(compose_config):
