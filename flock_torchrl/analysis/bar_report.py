@@ -25,8 +25,7 @@ Usage::
     python -m flock_torchrl.analysis.bar_report                  # 300 episodes, seed 123
     python -m flock_torchrl.analysis.bar_report --checkpoint free=runs/x/checkpoints/best.pt --out /tmp/q.json
     python -m flock_torchrl.analysis.bar_report --sets 10        # and 10 more sets of 300 (seeds 7001-7010)
-    python -m flock_torchrl.analysis.bar_report --scenarios free static \
-        --checkpoint free=pretrained:free_per_maddpg_n6 --checkpoint static=pretrained:static_per_maddpg_n6
+    python -m flock_torchrl.analysis.bar_report --scenarios free --checkpoint free=pretrained:free_per_maddpg_n6
 """
 from __future__ import annotations
 

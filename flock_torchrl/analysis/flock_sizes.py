@@ -1,7 +1,7 @@
 """A set policy flown with flocks of several sizes, against the Olfati-Saber controller on the same episodes.
 
-For each ``--checkpoint SCENARIO=PATH`` (default: the shipped six-robot policies ``pretrained:free_per_maddpg_n6``
-and ``pretrained:static_per_maddpg_n6``) and each ``--robots`` N, the checkpoint's deterministic policy and the
+For each ``--checkpoint SCENARIO=PATH`` (default: the shipped six-robot policy ``free=pretrained:free_per_maddpg_n6``)
+and each ``--robots`` N, the checkpoint's deterministic policy and the
 controller fly the same ``--episodes`` fresh episodes (env seed ``--seed``) of the env the checkpoint was trained
 in with ``env.n_robots=N``; the goal radius and obstacle clearance follow the flock-size rule of
 :attr:`flock_torchrl.envs.FlockingConfig.goal_radius`. Only a set policy (``model=deepsets``) flies another N.
@@ -29,7 +29,7 @@ from flock_torchrl.evaluation import evaluate_baseline_for, evaluate_checkpoint
 
 RESULTS = Path("benchmarks") / "results" / "flock_sizes.json"
 FIGURE = Path("docs") / "figures" / "flock_sizes.png"
-DEFAULT_CHECKPOINTS = {"free": "pretrained:free_per_maddpg_n6", "static": "pretrained:static_per_maddpg_n6"}
+DEFAULT_CHECKPOINTS = {"free": "pretrained:free_per_maddpg_n6"}
 METRICS = ("success", "ccbrr", "ccbro", "connectivity", "mdbrt")
 
 
@@ -94,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     """The command line (see the module docstring); returns the exit status."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", action="append", default=[], metavar="SCENARIO=PATH",
-                        help="fly PATH for SCENARIO (repeatable; default: the shipped six-robot policies)")
+                        help="fly PATH for SCENARIO (repeatable; default: the shipped six-robot policy)")
     parser.add_argument("--robots", type=int, nargs="+", default=[3, 6, 10, 20])
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--seed", type=int, default=9090, help="env seed of the episodes (used nowhere else)")
