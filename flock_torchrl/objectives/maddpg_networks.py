@@ -53,10 +53,7 @@ def project_modules(
         >>> [type(m).__name__ for m in project_modules(actor, critic)]
         ['TanhBoundedActor', 'CentralizedCritic']
     """
-    actor, critic = getattr(actor_network, "module", None), getattr(value_network, "module", None)
-    if isinstance(actor, TanhBoundedActor) and isinstance(critic, CentralizedCritic):
-        return actor, critic
-    return None
+    return _wrapped_pair(actor_network, value_network, TanhBoundedActor, CentralizedCritic)
 
 
 def project_set_modules(
@@ -71,10 +68,14 @@ def project_set_modules(
         >>> [type(m).__name__ for m in project_set_modules(actor, make_set_critic(2, rho_c=0.2))]
         ['DeepSetsActor', 'PooledCritic']
     """
+    return _wrapped_pair(actor_network, value_network, DeepSetsActor, PooledCritic)
+
+
+def _wrapped_pair(actor_network: nn.Module, value_network: nn.Module, actor_type: type, critic_type: type
+                  ) -> tuple[nn.Module, nn.Module] | None:
+    """The ``.module`` of each network if they are of the two types, else ``None``."""
     actor, critic = getattr(actor_network, "module", None), getattr(value_network, "module", None)
-    if isinstance(actor, DeepSetsActor) and isinstance(critic, PooledCritic):
-        return actor, critic
-    return None
+    return (actor, critic) if isinstance(actor, actor_type) and isinstance(critic, critic_type) else None
 
 
 def find_n_agents(network: nn.Module) -> int | None:
