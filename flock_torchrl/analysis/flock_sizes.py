@@ -25,7 +25,8 @@ from pathlib import Path
 
 import torch
 
-from flock_torchrl.evaluation import evaluate_baseline_for, evaluate_checkpoint
+from flock_torchrl.evaluation import evaluate_baseline_for, evaluate_checkpoint, resolve_checkpoint
+from flock_torchrl.trainers.checkpoint import load_checkpoint
 
 RESULTS = Path("benchmarks") / "results" / "flock_sizes.json"
 FIGURE = Path("docs") / "figures" / "flock_sizes.png"
@@ -111,9 +112,6 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--checkpoint wants SCENARIO=PATH, got {item!r}")
         checkpoints[scenario] = path
     torch.set_num_threads(args.threads)
-    from flock_torchrl.evaluation import resolve_checkpoint
-    from flock_torchrl.trainers.checkpoint import load_checkpoint
-
     trained = {s: load_checkpoint(resolve_checkpoint(c))["config"]["env"]["n_robots"] for s, c in checkpoints.items()}
     results = {s: fly_sizes(c, args.robots, args.episodes, args.seed) for s, c in checkpoints.items()}
     table = markdown_table(results)
