@@ -17,6 +17,11 @@ import torch
 
 from flock_torchrl.replay._backend import Array, array_ops
 
+try:
+    from flock_torchrl.replay._kernels import tail_invert as _compiled_tail_invert
+except ImportError:  # without Numba the NumPy form below serves
+    _compiled_tail_invert = None
+
 __all__ = ["PowerLawRanks"]
 
 
@@ -287,6 +292,13 @@ class _TailInverse:
 
     def invert(self, cdf: np.ndarray, mass: np.ndarray, size: int) -> np.ndarray:
         """``searchsorted(cdf[:size], mass, side="right")`` clamped to ``size - 1``."""
+        if _compiled_tail_invert is not None:
+            ranks = np.empty(mass.size, dtype=np.int64)
+            _compiled_tail_invert(
+                cdf, np.ascontiguousarray(mass, dtype=np.float64), size, self.head, self.alpha,
+                self.constant, _ABOVE_MINUS_ONE, ranks,
+            )  # fmt: skip
+            return ranks
         ranks, settled = self.candidates(cdf, mass, size)
         if not settled.all():
             unsettled = ~settled

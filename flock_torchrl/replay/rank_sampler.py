@@ -12,13 +12,15 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from torchrl.data.replay_buffers.samplers import PrioritizedSampler, Sampler
 from torchrl.data.replay_buffers.storages import Storage
 
 from flock_torchrl.replay._backend import SLOT_MASK, array_ops
 from flock_torchrl.replay.power_law import PowerLawRanks
-from flock_torchrl.replay.rank_index import MAX_SLOTS, RankIndex, key_priorities, key_slots, make_keys
+from flock_torchrl.replay.compiled_index import CompiledRankIndex, kernels, make_rank_index
+from flock_torchrl.replay.rank_index import MAX_SLOTS, key_priorities, key_slots, make_keys
 
 __all__ = ["RankBasedSampler"]
 
@@ -228,7 +230,7 @@ class RankBasedSampler(Sampler):
     def _init_state(self) -> None:
         self._priority: torch.Tensor | None = None  # current |δ| + eps per slot
         self._slot_key: torch.Tensor | None = None  # key at which each slot is ranked, or -1
-        self._index = RankIndex(self._merge_threshold, self._device)
+        self._index = make_rank_index(self._merge_threshold, self._device)
         self._ops = array_ops(self._device)  # NumPy views on CPU: cheaper small-array indexing
         self._max_priority: float | None = None  # largest raw |δ| seen since the last reset
         self._pending: list[torch.Tensor] = []  # slots updated since the last re-rank
@@ -251,7 +253,9 @@ class RankBasedSampler(Sampler):
             self._priority = self._priority.to(device)
             self._slot_key = self._slot_key.to(device)
         self._pending = [index.to(device) for index in self._pending]
-        self._index.to(device)
+        keys = self._index.keys()
+        self._index = make_rank_index(self._merge_threshold, device)
+        self._index.rebuild(keys.to(device))
         self._ops = array_ops(device)
         self._law.to(device)
 
@@ -577,7 +581,11 @@ class RankBasedSampler(Sampler):
     def _update(self, index: Any, priority: Any, storage: Storage | None, immediate: bool) -> None:
         self._follow(storage, index)
         index, batch_shape = self._flat_index(index, storage)
-        index, raw, peak = self._validated(index, self._flat_priority(priority, batch_shape))
+        priority = self._flat_priority(priority, batch_shape)
+        if (immediate or self._rerank_every == 1) and isinstance(self._index, CompiledRankIndex):
+            self._update_compiled(index, priority)
+            return
+        index, raw, peak = self._validated(index, priority)
         if not index.numel():
             return
         # A slot given several times keeps its last value, as consecutive updates would.
@@ -592,6 +600,35 @@ class RankBasedSampler(Sampler):
         self._updates_since_rerank += 1
         if self._updates_since_rerank >= self._rerank_every:
             self._rerank()
+
+    def _update_compiled(self, index: torch.Tensor, priority: torch.Tensor) -> None:
+        """:meth:`_validated`, :meth:`_write` and :meth:`_rank` of an immediate update, as two kernels
+        (CPU with :class:`CompiledRankIndex`): the same checks, priorities and keys."""
+        index = index.contiguous().numpy()
+        if not index.size:
+            return
+        count, low, high, peak, bad = kernels.check_priorities(
+            index, priority.to(torch.float64).contiguous().numpy(), _SKIPPED_INDEX
+        )
+        if not count:
+            return
+        if low < 0 or high >= self._max_capacity:
+            bad_index = low if low < 0 else high
+            raise ValueError(f"index out of range [0, {self._max_capacity}): got index {bad_index}")
+        if bad >= 0:
+            raise ValueError(f"priority must be finite, got priority={priority[bad].item()}")
+        self._written_end = max(self._written_end, high + 1)
+        self._allocate()
+        if self._max_priority is None or peak > self._max_priority:
+            self._max_priority = float(peak)
+        removed, inserted = kernels.write_and_rank(
+            index, priority.to(self.dtype).contiguous().numpy(), self._eps_as_dtype(), self._priority.numpy(),
+            self._slot_key.numpy(), _SKIPPED_INDEX, _UNRANKED,
+        )  # fmt: skip
+        self._index.replace(removed, inserted)
+
+    def _eps_as_dtype(self) -> np.ndarray:
+        return np.array([self._eps], dtype=np.float32 if self.dtype == torch.float32 else np.float64)
 
     def _all_ranked(self, index: torch.Tensor) -> bool:
         if len(self._index) == self._written_end:  # every written slot is ranked

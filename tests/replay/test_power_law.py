@@ -5,6 +5,7 @@ import pytest
 import torch
 from _replay_stats import chi2_critical, chi2_statistic
 
+import flock_torchrl.replay.power_law as power_law
 from flock_torchrl.replay import PowerLawRanks
 
 
@@ -46,8 +47,14 @@ def test_batch_of_1024_draws_rank_one_as_often_as_the_law_says() -> None:
 @pytest.mark.parametrize("alpha", [0.0, 0.3, 0.7, 1.0, 1.0 + 1e-13, 1.6, 4.0])
 @pytest.mark.parametrize("size", [1, 3, 4096, 4097, 300_000])
 @pytest.mark.parametrize("closed_form_above", [0, 2**18])
-def test_inverse_is_the_right_binary_search(alpha: float, size: int, closed_form_above: int) -> None:
-    """Binary search or certified closed form: the very same ranks as torch.searchsorted."""
+@pytest.mark.parametrize("compiled", [True, False])
+def test_inverse_is_the_right_binary_search(
+    monkeypatch: pytest.MonkeyPatch, alpha: float, size: int, closed_form_above: int, compiled: bool
+) -> None:
+    """Binary search or closed form (compiled: a walk from it; NumPy: certified): the very same
+    ranks as torch.searchsorted."""
+    if not compiled:
+        monkeypatch.setattr(power_law, "_compiled_tail_invert", None)
     law = PowerLawRanks(alpha, max_size=300_000, closed_form_above=closed_form_above)
     cdf = law.cdf(size)
     gen = torch.Generator().manual_seed(1)

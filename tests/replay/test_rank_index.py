@@ -1,4 +1,8 @@
-"""The incremental sorted key index behind the sampler's ranking, against a sorted-list reference."""
+"""The incremental sorted key index behind the sampler's ranking, against a sorted-list reference.
+
+Every contract test runs on both implementations: the NumPy/torch ``RankIndex`` and the compiled
+CPU ``CompiledRankIndex`` (the one the sampler uses on CPU).
+"""
 from __future__ import annotations
 
 import random
@@ -8,7 +12,15 @@ import torch
 
 import flock_torchrl.replay._backend as backend
 import flock_torchrl.replay.rank_index as rank_index
+from flock_torchrl.replay.compiled_index import CompiledRankIndex
 from flock_torchrl.replay.rank_index import RankIndex, key_priorities, key_slots, make_keys
+
+INDEXES = {"numpy": RankIndex, "compiled": CompiledRankIndex}
+
+
+@pytest.fixture(params=sorted(INDEXES))
+def index_class(request: pytest.FixtureRequest) -> type:
+    return INDEXES[request.param]
 
 
 def _random_walk(index: RankIndex, steps: int, seed: int, remember: bool) -> None:
@@ -42,8 +54,8 @@ def _random_walk(index: RankIndex, steps: int, seed: int, remember: bool) -> Non
 
 @pytest.mark.parametrize("merge_threshold", [1, 7, 64, 10**6])
 @pytest.mark.parametrize("remember", [False, True])
-def test_matches_a_sorted_reference(merge_threshold: int, remember: bool) -> None:
-    _random_walk(RankIndex(merge_threshold), steps=150, seed=merge_threshold, remember=remember)
+def test_matches_a_sorted_reference(index_class: type, merge_threshold: int, remember: bool) -> None:
+    _random_walk(index_class(merge_threshold), steps=150, seed=merge_threshold, remember=remember)
 
 
 def test_torch_code_path_matches_too(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -52,8 +64,8 @@ def test_torch_code_path_matches_too(monkeypatch: pytest.MonkeyPatch) -> None:
     _random_walk(RankIndex(50), steps=100, seed=3, remember=True)
 
 
-def test_remove_everything_then_refill() -> None:
-    index = RankIndex(merge_threshold=10**6)
+def test_remove_everything_then_refill(index_class: type) -> None:
+    index = index_class(merge_threshold=10**6)
     index.rebuild(torch.tensor([5, 1, 3]))
     index.replace(torch.tensor([1, 3, 5]), torch.tensor([]).long())
     assert len(index) == 0
@@ -73,8 +85,8 @@ def test_keys_order_by_priority_then_slot() -> None:
     assert key_slots(make_keys(torch.tensor([3.0]), big_slot)).item() == 2**32 - 1
 
 
-def test_merge_threshold_bounds_the_pending_work() -> None:
-    index = RankIndex(merge_threshold=100)
+def test_merge_threshold_bounds_the_pending_work(index_class: type) -> None:
+    index = index_class(merge_threshold=100)
     index.rebuild(torch.arange(0, 10_000, 2))
     for start in range(1, 2001, 40):
         index.replace(torch.arange(start - 1, start + 39, 2), torch.arange(start, start + 40, 2))
@@ -82,6 +94,6 @@ def test_merge_threshold_bounds_the_pending_work() -> None:
     assert len(index) == 5000
 
 
-def test_bad_threshold_raises() -> None:
+def test_bad_threshold_raises(index_class: type) -> None:
     with pytest.raises(ValueError, match="merge_threshold=0"):
-        RankIndex(0)
+        index_class(0)

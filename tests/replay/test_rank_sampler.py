@@ -441,6 +441,7 @@ def test_follows_a_cuda_storage() -> None:
 def test_torch_backend_samples_like_the_numpy_one(monkeypatch: pytest.MonkeyPatch, exact: bool) -> None:
     """The code path CUDA takes (torch ops throughout), run on CPU: the same indices and weights."""
     import flock_torchrl.replay._backend as backend
+    import flock_torchrl.replay.compiled_index as compiled_index
     import flock_torchrl.replay.power_law as power_law
     import flock_torchrl.replay.rank_index as rank_index
     import flock_torchrl.replay.rank_sampler as rank_sampler
@@ -461,6 +462,7 @@ def test_torch_backend_samples_like_the_numpy_one(monkeypatch: pytest.MonkeyPatc
     reference = run()
     for module in (power_law, rank_index, rank_sampler):
         monkeypatch.setattr(module, "array_ops", backend._TorchOps)
+    monkeypatch.setattr(compiled_index, "kernels", None)  # CUDA has no compiled index either
     with_torch = run()
     for (index, weight), (torch_index, torch_weight) in zip(reference, with_torch):
         assert torch.equal(index, torch_index)
