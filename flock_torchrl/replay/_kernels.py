@@ -18,7 +18,7 @@ from numba import njit
 
 from flock_torchrl.replay._backend import FENCE_STRIDE
 
-__all__ = ["keys_at", "classify_removed", "base_ranks", "apply_patch", "merge_into_base", "tail_invert"]
+__all__ = ["keys_at", "sorted_by_key", "classify_removed", "base_ranks", "apply_patch", "merge_into_base", "tail_invert"]
 
 _NOT_FOUND = -2
 _IN_DELTA = -1
@@ -90,10 +90,30 @@ def keys_at(
             out_base[i] = _IN_DELTA
         else:
             surviving = position - before
-            at = surviving + _upper_bound(dead_rank, n_dead, surviving)
-            out_keys[i] = base[at]
-            out_base[i] = at
+            out_base[i] = surviving + _upper_bound(dead_rank, n_dead, surviving)
+    # The base reads miss the cache; in a loop of their own they do not wait on each other.
+    for i in range(positions.size):
+        if out_base[i] != _IN_DELTA:
+            out_keys[i] = base[out_base[i]]
     return -1
+
+
+@njit(cache=True, nogil=True)
+def sorted_by_key(keys: np.ndarray, base_position: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``keys`` ascending with their base positions: one reversal for the descending keys of one
+    sampled batch, a sort otherwise (several batches)."""
+    descending, ascending = True, True
+    for i in range(1, keys.size):
+        if keys[i] > keys[i - 1]:
+            descending = False
+        elif keys[i] < keys[i - 1]:
+            ascending = False
+    if ascending:
+        return keys.copy(), base_position.copy()
+    if descending:
+        return keys[::-1].copy(), base_position[::-1].copy()
+    order = np.argsort(keys)
+    return keys[order], base_position[order]
 
 
 @njit(cache=True, nogil=True)
@@ -145,9 +165,18 @@ def classify_removed(
 
 @njit(cache=True, nogil=True)
 def base_ranks(base: np.ndarray, fence: np.ndarray, keys: np.ndarray, out: np.ndarray) -> None:
-    """How many base keys are smaller than each key."""
+    """How many base keys are smaller than each key: the fence search for all keys first (it stays
+    in cache), then the block searches (one cache miss each, independent of each other)."""
     for i in range(keys.size):
-        out[i] = _fenced_lower_bound(base, fence, keys[i])
+        out[i] = _lower_bound(fence, fence.size, keys[i]) * FENCE_STRIDE
+    for i in range(keys.size):
+        position, query = out[i], keys[i]
+        step = FENCE_STRIDE // 2
+        while step:
+            if base[position + step - 1] < query:
+                position += step
+            step >>= 1
+        out[i] = position
 
 
 @njit(cache=True, nogil=True)
@@ -274,15 +303,18 @@ def tail_invert(
     serves if the walk is long).
     """
     head_edge = cdf[head - 1]
+    # The estimates first (no memory reads), so that the walks below do not wait on them.
     for i in range(mass.size):
         value = mass[i]
         if value < head_edge:
-            rank = _upper_bound_float(cdf, head, value)
+            out[i] = _upper_bound_float(cdf, head, value)
         else:
             estimate = np.exp(_log_rank(value - constant, alpha, floor))
-            rank = head
-            if estimate > head:
-                rank = int(min(estimate, float(size)))
+            out[i] = int(min(estimate, float(size))) if estimate > head else head
+    for i in range(mass.size):
+        value = mass[i]
+        rank = out[i]
+        if value >= head_edge:
             steps = 0
             while rank < size and cdf[rank] <= value and steps < _MAX_WALK:
                 rank += 1

@@ -182,8 +182,7 @@ class CompiledRankIndex:
         if bad >= 0:
             raise IndexError(f"position {int(positions[bad])} is out of range for {len(self)} keys")
         if remember and positions.size:
-            order = np.argsort(keys, kind="stable")
-            self._recent_keys, self._recent_base = keys[order], base_position[order]
+            self._recent_keys, self._recent_base = kernels.sorted_by_key(keys, base_position)
         return keys
 
     def __repr__(self) -> str:
