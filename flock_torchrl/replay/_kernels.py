@@ -135,12 +135,15 @@ def classify_removed(
 
     The base position of a key remembered by the last :func:`keys_at` is taken from
     ``recent_keys`` / ``recent_base`` (sorted by key); others are searched. Returns the counts of
-    delta and base removals and the index of the first key that is not present (``-1`` if none).
+    delta and base removals and the index of the first key that is not present or repeats the one
+    before it (``-1`` if none).
     """
     n_removed_delta, n_removed_base = 0, 0
     n_recent = recent_keys.size
     for i in range(removed.size):
         key = removed[i]
+        if i and key == removed[i - 1]:
+            return n_removed_delta, n_removed_base, i
         at = _NOT_FOUND
         if n_recent:
             hit = _lower_bound(recent_keys, n_recent, key)

@@ -141,7 +141,7 @@ class CompiledRankIndex:
         """Removes the present keys ``removed`` and inserts the absent keys ``inserted``.
 
         Raises:
-            KeyError: if a key of ``removed`` is not in the set (nothing is changed).
+            KeyError: if a key of ``removed`` is not in the set or is given twice (nothing is changed).
         """
         removed = np.sort(_as_keys(removed))
         inserted = np.sort(_as_keys(inserted))
@@ -152,7 +152,7 @@ class CompiledRankIndex:
             self._delta, self._delta.size, self._recent_keys, self._recent_base, delta_removed, new_dead,
         )  # fmt: skip
         if missing >= 0:
-            raise KeyError(f"cannot remove key {int(removed[missing])}: it is not in the index")
+            raise KeyError(f"cannot remove key {int(removed[missing])}: it is not in the index (or is given twice)")
         inserted_base = np.empty(inserted.size, dtype=np.int64)
         kernels.base_ranks(self._base, self._fence, inserted, inserted_base)
         self._dead, self._dead_rank, self._delta, self._delta_base, self._live = kernels.apply_patch(

@@ -52,6 +52,8 @@ def test_absent_key_and_bad_position_raise_and_change_nothing() -> None:
         index.replace(torch.tensor([10, 20]), torch.tensor([5]))
     with pytest.raises(KeyError, match="cannot remove key 7"):
         index.replace(torch.tensor([7]), torch.tensor([], dtype=torch.int64))
+    with pytest.raises(KeyError, match="cannot remove key 10"):
+        index.replace(torch.tensor([10, 10]), torch.tensor([], dtype=torch.int64))
     assert index.keys_at(torch.arange(3)).tolist() == [10, 25, 30]
     with pytest.raises(IndexError, match="position 3 is out of range for 3 keys"):
         index.keys_at(torch.tensor([0, 3]))
