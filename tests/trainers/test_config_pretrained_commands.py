@@ -26,7 +26,7 @@ from flock_torchrl.trainers.checkpoint import migrate
 
 PRETRAINED = Path(__file__).resolve().parents[2] / "flock_torchrl" / "pretrained"
 NAMES = sorted(p.stem for p in PRETRAINED.glob("*.pt"))
-SIX_ROBOTS = ["free_per_maddpg_n6"]  # shared set policies trained with six robots
+SIX_ROBOTS = ["free_per_maddpg_n6", "static_per_maddpg_n6"]  # shared set policies trained with six robots
 PREFIX = "# command: flock-train "
 IGNORED = {"eval", "logger", "device", "num_threads", "resume", "checkpoint", "policy"}
 IGNORED_TRAIN = {"eval_every", "eval_episodes", "eval_seed", "checkpoint_every", "keep_checkpoints", "save_buffer",
