@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import torch
 
-__all__ = ["Array", "ArrayOps", "array_ops", "SLOT_BITS", "SLOT_MASK", "FENCE_STRIDE"]
+__all__ = ["Array", "ArrayOps", "array_ops", "padded_keys", "SLOT_BITS", "SLOT_MASK", "FENCE_STRIDE"]
 
 Array = Any  # np.ndarray on CPU, torch.Tensor elsewhere
 SLOT_BITS = 32
@@ -25,6 +25,13 @@ FENCE_STRIDE = 64
 _PAD_KEY = np.iinfo(np.int64).max  # above every key (priorities are finite)
 
 _NUMPY_DTYPES = {torch.float32: np.float32, torch.float64: np.float64}
+
+
+def padded_keys(size: int) -> np.ndarray:
+    """Room for ``size`` keys in whole fence blocks (at least one pad key), padding filled in."""
+    padded = np.empty((size // FENCE_STRIDE + 1) * FENCE_STRIDE, dtype=np.int64)
+    padded[size:] = _PAD_KEY
+    return padded
 
 
 class _NumpyOps:
@@ -104,10 +111,7 @@ class _NumpyOps:
 
     @staticmethod
     def padded(size: int) -> np.ndarray:
-        """Room for ``size`` keys in whole fence blocks (at least one pad key), padding filled in."""
-        padded = np.empty((size // FENCE_STRIDE + 1) * FENCE_STRIDE, dtype=np.int64)
-        padded[size:] = _PAD_KEY
-        return padded
+        return padded_keys(size)
 
     @staticmethod
     def fence(padded: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -38,8 +38,9 @@ def _lower_bound(values: np.ndarray, count: int, query: int) -> int:
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _upper_bound(values: np.ndarray, count: int, query: int) -> int:
-    """The first ``i < count`` with ``values[i] > query`` (``count`` if none)."""
+def _upper_bound(values: np.ndarray, count: int, query: int | float) -> int:
+    """The first ``i < count`` with ``values[i] > query`` (``count`` if none); compiled for int keys and float
+    CDF values alike."""
     low, high = 0, count
     while low < high:
         middle = (low + high) >> 1
@@ -262,18 +263,6 @@ def merge_into_base(
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _upper_bound_float(values: np.ndarray, count: int, query: float) -> int:
-    low, high = 0, count
-    while low < high:
-        middle = (low + high) >> 1
-        if values[middle] <= query:
-            low = middle + 1
-        else:
-            high = middle
-    return low
-
-
-@njit(cache=True, nogil=True, inline="always")
 def _log_rank(excess: float, alpha: float, floor: float) -> float:
     one_minus = 1.0 - alpha
     if abs(one_minus) < 1e-12:
@@ -310,7 +299,7 @@ def tail_invert(
     for i in range(mass.size):
         value = mass[i]
         if value < head_edge:
-            out[i] = _upper_bound_float(cdf, head, value)
+            out[i] = _upper_bound(cdf, head, value)
         else:
             estimate = np.exp(_log_rank(value - constant, alpha, floor))
             out[i] = int(min(estimate, float(size))) if estimate > head else head
@@ -326,7 +315,7 @@ def tail_invert(
                 rank -= 1
                 steps += 1
             if steps >= _MAX_WALK:
-                rank = _upper_bound_float(cdf, size, value)
+                rank = _upper_bound(cdf, size, value)
         out[i] = min(rank, size - 1)
 
 

@@ -15,7 +15,7 @@ import logging
 import numpy as np
 import torch
 
-from flock_torchrl.replay._backend import FENCE_STRIDE
+from flock_torchrl.replay._backend import FENCE_STRIDE, padded_keys
 from flock_torchrl.replay.rank_index import RankIndex
 
 try:
@@ -26,7 +26,6 @@ except ImportError:  # Numba missing or broken on this platform: the NumPy index
 __all__ = ["CompiledRankIndex", "make_rank_index", "compiled_index_available"]
 
 logger = logging.getLogger(__name__)
-_PAD_KEY = np.iinfo(np.int64).max
 _EMPTY = np.empty(0, dtype=np.int64)
 
 
@@ -77,7 +76,7 @@ class CompiledRankIndex:
     # ------------------------------------------------------------------ state
     def _set_base(self, padded: np.ndarray, size: int) -> None:
         if padded.size == 0:
-            padded = np.full(FENCE_STRIDE, _PAD_KEY, dtype=np.int64)
+            padded = padded_keys(0)
         self._base = padded
         self._fence = padded[FENCE_STRIDE - 1 :: FENCE_STRIDE].copy()
         self._n_base = size
@@ -90,12 +89,6 @@ class CompiledRankIndex:
 
     def _forget(self) -> None:
         self._recent_keys = self._recent_base = _EMPTY
-
-    @staticmethod
-    def _padded(size: int) -> np.ndarray:
-        padded = np.empty((size // FENCE_STRIDE + 1) * FENCE_STRIDE, dtype=np.int64)
-        padded[size:] = _PAD_KEY
-        return padded
 
     @property
     def device(self) -> torch.device:
@@ -114,7 +107,7 @@ class CompiledRankIndex:
     def rebuild(self, keys: torch.Tensor) -> None:
         """Replaces the content by ``keys`` (unique, any order) with one sort."""
         ordered = np.sort(_as_keys(keys))
-        padded = self._padded(ordered.size)
+        padded = padded_keys(ordered.size)
         padded[: ordered.size] = ordered
         self._set_base(padded, ordered.size)
 
@@ -129,7 +122,7 @@ class CompiledRankIndex:
             self._forget()
             return
         size = len(self)
-        padded = self._padded(size)
+        padded = padded_keys(size)
         written = kernels.merge_into_base(
             self._base, self._n_base, self._dead, self._delta, self._delta_base, padded
         )
