@@ -10,8 +10,6 @@ Numba imports, and :class:`RankIndex` otherwise.
 """
 from __future__ import annotations
 
-import logging
-
 import numpy as np
 import torch
 
@@ -25,7 +23,6 @@ except ImportError:  # Numba missing or broken on this platform: the NumPy index
 
 __all__ = ["CompiledRankIndex", "make_rank_index", "compiled_index_available"]
 
-logger = logging.getLogger(__name__)
 _EMPTY = np.empty(0, dtype=np.int64)
 
 
