@@ -1,15 +1,16 @@
-"""Numba kernels of the replay hot paths on CPU: the rank index and the rank law's inverse CDF.
+"""Numba kernels of the replay hot paths on CPU: the rank index, the exact update and the rank law's inverse CDF.
 
-The index kernels serve :mod:`flock_torchrl.replay.compiled_index`. Its layout is the one of :class:`~flock_torchrl.replay.rank_index.RankIndex` with one patch level:
-``base``, a sorted array padded to whole fence blocks (``PAD_KEY`` beyond its ``n_base`` keys) with
-``fence``, its every ``FENCE_STRIDE``-th key; ``dead``, the sorted base positions of removed keys;
-``delta``, the sorted inserted keys, with ``delta_base`` (how many base keys are smaller than each:
-non-decreasing) and ``live`` (each one's position in the live sequence). ``dead_rank[i] = dead[i] - i``
-counts the surviving base keys before ``dead[i]``.
+The index kernels serve :mod:`flock_torchrl.replay.compiled_index`, whose layout is the one of
+:class:`~flock_torchrl.replay.rank_index.RankIndex` with one patch level: ``base``, a sorted array padded to whole
+fence blocks (the largest int64 beyond its ``n_base`` keys) with ``fence``, its every ``FENCE_STRIDE``-th key;
+``dead``, the sorted base positions of removed keys; ``delta``, the sorted inserted keys, with ``delta_base`` (how
+many base keys are smaller than each: non-decreasing) and ``live`` (each one's position in the live sequence).
+``dead_rank[i] = dead[i] - i`` counts the surviving base keys before ``dead[i]``.
 
-Each kernel is one pass of loops where the NumPy version runs a dozen array calls: at S = 1e6 and
-batches of 1024 those calls' fixed costs, not their arithmetic, were most of a sample + update.
-:func:`tail_invert` is ``power_law._TailInverse.invert`` one mass at a time.
+Each kernel is one pass of loops where the NumPy version runs a dozen array calls: at S = 1e6 and batches of 1024
+those calls' fixed costs, not their arithmetic, were most of a sample + update. :func:`check_priorities` and
+:func:`write_and_rank` are the sampler's exact update; :func:`tail_invert` inverts the rank law's CDF from the
+closed form of ``power_law._TailInverse``.
 """
 from __future__ import annotations
 
@@ -18,7 +19,10 @@ from numba import njit
 
 from flock_torchrl.replay._backend import FENCE_STRIDE
 
-__all__ = ["keys_at", "sorted_by_key", "classify_removed", "base_ranks", "apply_patch", "merge_into_base", "tail_invert"]
+__all__ = [
+    "keys_at", "sorted_by_key", "classify_removed", "base_ranks", "apply_patch", "merge_into_base", "tail_invert",
+    "check_priorities", "write_and_rank",
+]
 
 _NOT_FOUND = -2
 _IN_DELTA = -1
