@@ -108,9 +108,9 @@ class RankBasedSampler(Sampler):
         rerank_every (int, optional): every how many :meth:`update_priority` calls the updates
             are folded into the sort order; 1 (exact) ranks every update at once. Defaults to 1.
         merge_threshold (int, optional): how many unmerged insertions plus removals the rank
-            index keeps before an O(S) merge. Defaults to ``None``: ``32 * sqrt(max_capacity)``
-            (about ``sqrt(S * 1024)``, which balances the two costs for batches of 1024), at
-            least 1024.
+            index keeps before an O(S) merge. Defaults to ``None``: ``16 * sqrt(max_capacity)``
+            (about ``sqrt(S * 256)``, which balances the two costs of the compiled index for
+            batches of 1024, measured), at least 1024.
         dtype (torch.dtype, optional): dtype of the stored priorities, ``torch.float32`` or
             ``torch.float64``. Ranking resolves priorities at float32 precision (ties broken by
             slot, higher slot first). Defaults to ``torch.float32``.
@@ -168,8 +168,10 @@ class RankBasedSampler(Sampler):
         self.normalize_by = normalize_by
         self._rerank_every = self._check_rerank_every(rerank_every, exact)
         if merge_threshold is None:
-            # Balances the O(pending) work of every update against the O(S) merge: ~sqrt(S * 1024).
-            merge_threshold = max(1024, int(32 * math.sqrt(self._max_capacity)))
+            # Balances the O(pending) work of every update against the O(S) merge. At S = 1e6, batch 1024, the
+            # compiled index's sample + update took 964-973 us with 16k against 990-1017 with 32k (the NumPy
+            # index's earlier optimum, within noise there too) and more above.
+            merge_threshold = max(1024, int(16 * math.sqrt(self._max_capacity)))
         if isinstance(merge_threshold, bool) or not isinstance(merge_threshold, int):
             raise TypeError(f"merge_threshold must be an int, got merge_threshold={merge_threshold!r}")
         if merge_threshold < 1:
