@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from flock_torchrl.replay._backend import FENCE_STRIDE, padded_keys
+from flock_torchrl.replay._backend import FENCE_STRIDE, array_ops, padded_keys
 from flock_torchrl.replay.rank_index import RankIndex
 
 try:
@@ -21,14 +21,9 @@ try:
 except ImportError:  # Numba missing or broken on this platform: the NumPy index serves
     kernels = None
 
-__all__ = ["CompiledRankIndex", "make_rank_index", "compiled_index_available"]
+__all__ = ["CompiledRankIndex", "make_rank_index"]
 
 _EMPTY = np.empty(0, dtype=np.int64)
-
-
-def compiled_index_available() -> bool:
-    """Whether :class:`CompiledRankIndex` can run here (Numba imports)."""
-    return kernels is not None
 
 
 def make_rank_index(merge_threshold: int, device: torch.device | str | None = None) -> RankIndex | CompiledRankIndex:
@@ -40,10 +35,7 @@ def make_rank_index(merge_threshold: int, device: torch.device | str | None = No
     return RankIndex(merge_threshold, device)
 
 
-def _as_keys(values: torch.Tensor | np.ndarray) -> np.ndarray:
-    if isinstance(values, np.ndarray):
-        return values.astype(np.int64, copy=False)
-    return values.detach().to("cpu", torch.int64).contiguous().numpy()
+_as_keys = array_ops(torch.device("cpu")).array  # int64 NumPy array of a tensor or array (a view when possible)
 
 
 class CompiledRankIndex:

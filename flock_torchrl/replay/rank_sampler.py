@@ -12,7 +12,6 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from torchrl.data.replay_buffers.samplers import PrioritizedSampler, Sampler
 from torchrl.data.replay_buffers.storages import Storage
@@ -485,9 +484,7 @@ class RankBasedSampler(Sampler):
                 return index, priority, 0.0
             low, high = torch.aminmax(index)
         low, high = low.item(), high.item()
-        if low < 0 or high >= self._max_capacity:
-            bad = low if low < 0 else high
-            raise ValueError(f"index out of range [0, {self._max_capacity}): got index {bad}")
+        self._check_index_range(low, high)
         raw = priority.abs()
         peak = raw.max().item()
         if not math.isfinite(peak):  # max() propagates NaN: one reduction checks every value
@@ -495,6 +492,11 @@ class RankBasedSampler(Sampler):
             raise ValueError(f"priority must be finite, got priority={bad}")
         self._written_end = max(self._written_end, high + 1)
         return index, raw, peak
+
+    def _check_index_range(self, low: int, high: int) -> None:
+        if low < 0 or high >= self._max_capacity:
+            bad = low if low < 0 else high
+            raise ValueError(f"index out of range [0, {self._max_capacity}): got index {bad}")
 
     def _write(self, index: torch.Tensor, raw: torch.Tensor, peak: float, batches: bool = False) -> None:
         """Stores ``raw + eps`` (``raw = |priority|``, largest ``peak``); repeated indices keep one of
@@ -614,9 +616,7 @@ class RankBasedSampler(Sampler):
         )
         if not count:
             return
-        if low < 0 or high >= self._max_capacity:
-            bad_index = low if low < 0 else high
-            raise ValueError(f"index out of range [0, {self._max_capacity}): got index {bad_index}")
+        self._check_index_range(low, high)
         if bad >= 0:
             raise ValueError(f"priority must be finite, got priority={priority[bad].item()}")
         self._written_end = max(self._written_end, high + 1)
@@ -624,13 +624,11 @@ class RankBasedSampler(Sampler):
         if self._max_priority is None or peak > self._max_priority:
             self._max_priority = float(peak)
         removed, inserted = kernels.write_and_rank(
-            index, priority.to(self.dtype).contiguous().numpy(), self._eps_as_dtype(), self._priority.numpy(),
+            index, priority.to(self.dtype).contiguous().numpy(), torch.tensor([self._eps], dtype=self.dtype).numpy(),
+            self._priority.numpy(),
             self._slot_key.numpy(), _SKIPPED_INDEX, _UNRANKED,
         )  # fmt: skip
         self._index.replace(removed, inserted)
-
-    def _eps_as_dtype(self) -> np.ndarray:
-        return np.array([self._eps], dtype=np.float32 if self.dtype == torch.float32 else np.float64)
 
     def _all_ranked(self, index: torch.Tensor) -> bool:
         if len(self._index) == self._written_end:  # every written slot is ranked
