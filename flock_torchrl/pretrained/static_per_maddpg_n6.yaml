@@ -1,5 +1,5 @@
-# training config of static_per_maddpg_n6.pt; trained for 22000 episodes
-# command: flock-train env=static model=deepsets env.n_robots=6 algorithm.batch_size=512 train.episodes=24000 seed=0 algorithm.actor_lr=0.003 algorithm.critic_lr=0.003 algorithm.lr_final_fraction=0.1
+# training config of static_per_maddpg_n6.pt; trained for 14000 episodes
+# command: flock-train env=static model=deepsets env.n_robots=6 algorithm.batch_size=512 train.episodes=24000 seed=0 algorithm.actor_lr=0.003 algorithm.critic_lr=0.003 algorithm.lr_final_fraction=0.1 env.reward.obstacle_collision_cost=0.6
 seed: 0
 device: cpu
 resume: null
@@ -54,7 +54,7 @@ env:
     cohesion_margin: 0.02
     obstacle_margin: 0.025
     collision_cost: 0.15
-    obstacle_collision_cost: 0.3
+    obstacle_collision_cost: 0.6
     cohesion_cap: 0.05
     w_speed: 0.0
     speed_limit: 2.0
@@ -120,7 +120,7 @@ train:
   save_buffer: false
   save_best: true
   best_by: bar
-  progress: false
+  progress: true
 eval:
   episodes: 200
   seed: 123

@@ -30,7 +30,7 @@ REFERENCE = {
     "dynamic_maddpg": (1.0, 0.0, 5.6666665, 1.0, 0.3229823, 0.1441329, 31.610861),
     "dynamic_per_maddpg": (1.0, 0.3333333, 2.1666667, 0.9388888, 0.3532403, 0.1480877, 11.658643),
     "free_per_maddpg_n6": (1.0, 0.0, 0.0, 1.0, 0.3537336, 0.1790468, 40.156178),  # six robots; an AMD EPYC
-    "static_per_maddpg_n6": (1.0, 0.0, 1.5, 1.0, 0.3784109, 0.1831692, 35.753696),  # six robots; an AMD EPYC
+    "static_per_maddpg_n6": (1.0, 0.3333333, 2.3333333, 1.0, 0.4235682, 0.1785865, 26.7637882),  # six robots; AMD EPYC
 }
 # The six-robot set policy flown zero-shot with ten robots, computed the same way with env_overrides={"n_robots": 10}
 REFERENCE_N10 = (0.8333333, 16.5, 0.0, 1.0, 0.3762479, 0.2181994, -12.238675)
