@@ -107,7 +107,7 @@ def time_interleaved(functions: dict[str, Callable[[], None]], rounds: int, bloc
 
 
 def build(args: argparse.Namespace) -> dict[str, Callable[[], None]]:
-    """The whole rounds of the two implementations, on the same per-agent batches."""
+    """The whole rounds of the two implementations (update and soft update), on the same per-agent batches."""
     torch.manual_seed(args.seed)
     n, obs_dim, act_dim = args.n_agents, args.obs_dim, 2
     batches = make_batches(n, obs_dim, act_dim, args.batch, 1.0, n)
@@ -115,7 +115,13 @@ def build(args: argparse.Namespace) -> dict[str, Callable[[], None]]:
     settings = argparse.Namespace(gamma=0.95, tau=0.01, lr=0.01)
     bare = BareMADDPG(n, obs_dim, act_dim, args.width, 1.0, settings, fused_adam=True)
     batched = TorchRLMADDPG(n, obs_dim, act_dim, args.width, 1.0, settings, True, ForeachSoftUpdate, batched=True)
-    return {"bare": lambda: bare.round(plain, shared=False), "batched": lambda: batched.round(batches, shared=False)}
+    stacked = torch.stack(batches)  # [N, K], as the trainer's one-call per-agent sample hands them over
+
+    def batched_round() -> None:
+        batched.batched.step(stacked)
+        batched.updater.step()
+
+    return {"bare": lambda: bare.round(plain, shared=False), "batched": batched_round}
 
 
 def measure(args: argparse.Namespace) -> dict:
