@@ -146,8 +146,19 @@ def measure(args: argparse.Namespace) -> dict:
     return {"peak_gflops": peak, "rows": rows}
 
 
-def round_floor(throughput: dict, update: dict, target: float) -> dict:
-    """The training round's phases (ours and bare, from a ``train_throughput`` run) and what ``target`` needs."""
+def run_budget(throughput: dict, minutes: float) -> dict:
+    """The update round that a whole run in ``minutes`` allows, after the projection's fill, evaluations and
+    checkpoints (ours, CPU clock) are taken off."""
+    rounds = throughput["schedule"]["update_rounds"]
+    projection = throughput["projection"]["ours"]["cpu"]
+    outside_rounds = projection["total_min"] - projection["training_min"]
+    return {"minutes": minutes, "update_rounds": rounds, "outside_rounds_min": outside_rounds,
+            "round_budget_ms": (minutes - outside_rounds) * 60e3 / rounds}
+
+
+def round_floor(throughput: dict, update: dict, target: float, minutes: float) -> dict:
+    """The training round's phases (ours and bare, from a ``train_throughput`` run) and what ``target`` and a run
+    of ``minutes`` need."""
     name = list(throughput["stages"])[-1]
     stage = {impl: throughput["stages"][name][impl]["cpu"] for impl in ("ours", "bare")}
     phases = {impl: stage[impl]["phase_ms_per_round"] for impl in ("ours", "bare")}
@@ -164,6 +175,8 @@ def round_floor(throughput: dict, update: dict, target: float) -> dict:
         "update_products_ms": products,
         "best_round_with_products_only_ms": products + outside,
         "best_ratio_with_products_only": (products + outside) / bare_round,
+        "update_at_peak_ms": update["rows"]["batched"]["at_peak_ms"],
+        "run": run_budget(throughput, minutes),
     }
 
 
@@ -188,6 +201,11 @@ def print_tables(result: dict) -> None:
           f"phases, {floor['update_budget_with_bare_outside_ms']:.2f} ms with the bare loop's; the batched update's "
           f"products alone take {floor['update_products_ms']:.2f} ms, so a round with nothing but them and today's "
           f"other phases would be {floor['best_ratio_with_products_only']:.2f}x the bare round")
+    run = floor["run"]
+    print(f"a {run['minutes']:g}-minute run: {run['update_rounds']:,} rounds after {run['outside_rounds_min']:.2f} min "
+          f"of fill, evaluations and checkpoints leave {run['round_budget_ms']:.2f} ms per round; the batched "
+          f"update's products at the core's peak take {floor['update_at_peak_ms']:.2f} ms and today's other phases "
+          f"{floor['ours_outside_update_ms']:.2f} ms")
 
 
 def main() -> None:
@@ -204,6 +222,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--throughput", type=Path, default=None, help="a train_throughput.py JSON to set beside")
     parser.add_argument("--target", type=float, default=0.6, help="the ratio to the bare round to budget for")
+    parser.add_argument("--minutes", type=float, default=9.0, help="the whole run's wall time to budget for")
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -211,7 +230,8 @@ def main() -> None:
     result = {"benchmark": "update_floor", "torch": torch.__version__, "machine": platform.processor() or
               platform.machine(), "settings": settings, "update": measure(args)}
     if args.throughput is not None:
-        result["round"] = round_floor(json.loads(args.throughput.read_text()), result["update"], args.target)
+        result["round"] = round_floor(json.loads(args.throughput.read_text()), result["update"], args.target,
+                                      args.minutes)
     print_tables(result)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")

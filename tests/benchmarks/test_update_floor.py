@@ -48,7 +48,9 @@ def test_product_timer_sees_autograds_backward_products() -> None:
 def test_script_writes_the_update_and_round_tables(tmp_path: Path) -> None:
     throughput = {"stages": {"early": {impl: {"cpu": {
         "ms_per_round": total, "phase_ms_per_round": {"env": 2.0, "update": total - 4.0, "other": 2.0}}}
-        for impl, total in (("ours", 20.0), ("bare", 25.0))}}}
+        for impl, total in (("ours", 20.0), ("bare", 25.0))}},
+        "schedule": {"update_rounds": 30000},
+        "projection": {"ours": {"cpu": {"total_min": 8.0, "training_min": 7.0}}}}
     source = tmp_path / "throughput.json"
     source.write_text(json.dumps(throughput))
     out = tmp_path / "floor.json"
@@ -64,4 +66,6 @@ def test_script_writes_the_update_and_round_tables(tmp_path: Path) -> None:
     floor = result["round"]
     assert floor["target_round_ms"] == pytest.approx(0.6 * 25.0)
     assert floor["update_budget_ms"] == pytest.approx(15.0 - 4.0)
+    # 9 min less 1 min outside the rounds, over 30,000 rounds: 16 ms per round
+    assert floor["run"]["round_budget_ms"] == pytest.approx(8 * 60e3 / 30000)
     assert "| batched |" in completed.stdout
