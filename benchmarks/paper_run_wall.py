@@ -3,7 +3,10 @@
 Runs ``python -m flock_torchrl.train`` with the given Hydra overrides (the default config is the paper's
 60,000-episode run) in a fresh process, and records its wall time, the CPU time of the process tree, its peak
 memory and the run's final evaluation. With ``--projection PATH`` (a ``train_throughput.py`` JSON) the measured
-wall time is set beside that benchmark's projection of the same run, as a ratio.
+wall time is set beside that benchmark's projection of the same run, as a ratio. Before and after the run it
+times a host probe (``update_floor.py``'s bare plain-torch MADDPG update round, one thread): the speed of this
+shared host varies from day to day by more than the differences measured here, so a projection from another day
+is compared through the probe's times on both days.
 
 Usage::
 
@@ -25,7 +28,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from flock_torchrl.hydra_app import compose
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # update_floor, run as a script
+import update_floor  # noqa: E402
+
+from flock_torchrl.hydra_app import compose  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "paper_run_wall.json"
 GOAL_MINUTES = 9.0  # for the paper's 60,000 episodes
@@ -37,6 +45,14 @@ def final_evaluation(log: Path) -> dict | None:
     """The metrics of the run's last ``final evaluation`` line in its ``train.log``, if any."""
     found = FINAL.findall(log.read_text()) if log.exists() else []
     return ast.literal_eval(found[-1]) if found else None
+
+
+def host_probe(rounds: int) -> float:
+    """Median CPU milliseconds of the bare plain-torch update round (3 agents, 39 inputs, batch 1024, 2x64)."""
+    torch.set_num_threads(1)
+    shapes = argparse.Namespace(seed=0, n_agents=3, obs_dim=39, batch=1024, width=64)
+    bare = update_floor.build(shapes)["bare"]
+    return 1e3 * update_floor.time_interleaved({"bare": bare}, rounds, block=5, warmup=10)["bare"]
 
 
 def run(overrides: list[str], run_dir: Path) -> dict:
@@ -70,11 +86,16 @@ def main() -> None:
     parser.add_argument("overrides", nargs="*", help="Hydra overrides of flock-train")
     parser.add_argument("--run-dir", type=Path, default=None, help="the run's directory (default: a temporary one)")
     parser.add_argument("--projection", type=Path, default=None, help="a train_throughput.py JSON to compare with")
+    parser.add_argument("--probe-rounds", type=int, default=100, help="host probe rounds before and after (0: none)")
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
     episodes = int(compose(args.overrides).train.episodes)  # a wrong override fails here, before the run
+    probe = {"before_ms": host_probe(args.probe_rounds)} if args.probe_rounds else {}
     with tempfile.TemporaryDirectory() as scratch:
         result = run(list(args.overrides), args.run_dir or Path(scratch) / "run")
+    if probe:
+        probe["after_ms"] = host_probe(args.probe_rounds)
+    result["host_probe"] = probe
     paper_length = episodes == PAPER_EPISODES
     result.update({"benchmark": "paper_run_wall", "machine": platform.processor() or platform.machine(),
                    "date": time.strftime("%Y-%m-%d"), "episodes": episodes, "goal_wall_min": GOAL_MINUTES,
@@ -88,6 +109,8 @@ def main() -> None:
     if "projected_wall_min" in result:
         print(f"projected by train_throughput: {result['projected_wall_min']:.2f} min "
               f"(measured / projected {result['measured_over_projected']:.2f})")
+    if probe:
+        print(f"host probe (bare update round): {probe['before_ms']:.2f} ms before, {probe['after_ms']:.2f} ms after")
     if result["final_evaluation"]:
         print("final evaluation:", {k: v for k, v in result["final_evaluation"].items() if k != "episode_return_per_robot"})
     args.out.parent.mkdir(parents=True, exist_ok=True)
