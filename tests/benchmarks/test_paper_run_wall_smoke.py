@@ -21,9 +21,9 @@ import paper_run_wall  # noqa: E402
 
 def test_final_evaluation_reads_the_last_line_and_none_without_one(tmp_path: Path) -> None:
     log = tmp_path / "train.log"
-    log.write_text("[x] final evaluation: {'success_rate': 0.5}\nnoise\n"
-                   "[y] final evaluation: {'success_rate': 0.75, 'ccbrr': 1.0}\n")
-    assert paper_run_wall.final_evaluation(log) == {"success_rate": 0.75, "ccbrr": 1.0}
+    log.write_text("[x] final evaluation: {'success': 0.5}\nnoise\n"
+                   "[y] final evaluation: {'ccbrr': 1.0, 'success': 0.75}\n")
+    assert paper_run_wall.final_evaluation(log) == {"ccbrr": 1.0, "success": 0.75}
     log.write_text("no evaluation yet\n")
     assert paper_run_wall.final_evaluation(log) is None
     assert paper_run_wall.final_evaluation(tmp_path / "missing.log") is None
@@ -57,6 +57,6 @@ def test_smoke_run_is_timed_and_compared_with_its_projection(tmp_path: Path) -> 
     assert result["wall_min"] == pytest.approx(result["wall_s"] / 60)
     assert 0 < result["host_probe"]["before_ms"] and 0 < result["host_probe"]["after_ms"]
     assert result["measured_over_projected"] == pytest.approx(result["wall_min"] / 0.5)
-    logged = re.findall(r"final evaluation: \{'success_rate': ([0-9.e-]+)", (run_dir / "train.log").read_text())
-    assert logged and result["final_evaluation"]["success_rate"] == pytest.approx(float(logged[-1]))
+    logged = re.findall(r"final evaluation: \{.*'success': ([0-9.e-]+)", (run_dir / "train.log").read_text())
+    assert logged and result["final_evaluation"]["success"] == pytest.approx(float(logged[-1]))
     assert any(run_dir.rglob("*.pt"))  # the timed run wrote its checkpoints
