@@ -5,8 +5,8 @@ Runs ``python -m flock_torchrl.train`` with the given Hydra overrides (the defau
 memory and the run's final evaluation. With ``--projection PATH`` (a ``train_throughput.py`` JSON) the measured
 wall time is set beside that benchmark's projection of the same run, as a ratio. Before and after the run it
 times a host probe (``update_floor.py``'s bare plain-torch MADDPG update round, one thread): the speed of this
-shared host varies from day to day by more than the differences measured here, so a projection from another day
-is compared through the probe's times on both days.
+shared host varies from day to day by more than the differences measured here, so a projection made at another
+time is compared through the probe against ``update_floor.py``'s bare round of that time.
 
 Usage::
 
@@ -48,11 +48,11 @@ def final_evaluation(log: Path) -> dict | None:
 
 
 def host_probe(rounds: int) -> float:
-    """Median CPU milliseconds of the bare plain-torch update round (3 agents, 39 inputs, batch 1024, 2x64)."""
+    """Median CPU milliseconds of ``update_floor.py``'s bare update round, at that script's default shapes."""
     torch.set_num_threads(1)
-    shapes = argparse.Namespace(seed=0, n_agents=3, obs_dim=39, batch=1024, width=64)
-    bare = update_floor.build(shapes)["bare"]
-    return 1e3 * update_floor.time_interleaved({"bare": bare}, rounds, block=5, warmup=10)["bare"]
+    settings = update_floor.parse_args([])
+    bare = update_floor.build(settings)["bare"]
+    return 1e3 * update_floor.time_interleaved({"bare": bare}, rounds, settings.block_size, settings.warmup)["bare"]
 
 
 def run(overrides: list[str], run_dir: Path) -> dict:

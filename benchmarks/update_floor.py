@@ -208,7 +208,8 @@ def print_tables(result: dict) -> None:
           f"{floor['ours_outside_update_ms']:.2f} ms")
 
 
-def main() -> None:
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """The command line; ``parse_args([])`` gives the default shapes and timing settings."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n-agents", type=int, default=3)
     parser.add_argument("--obs-dim", type=int, default=39, help="3 robots, 5 obstacles (the paper's static scenario)")
@@ -224,7 +225,11 @@ def main() -> None:
     parser.add_argument("--target", type=float, default=0.6, help="the ratio to the bare round to budget for")
     parser.add_argument("--minutes", type=float, default=9.0, help="the whole run's wall time to budget for")
     parser.add_argument("--out", type=Path, default=RESULTS)
-    args = parser.parse_args()
+    return parser.parse_args(argv)
+
+
+def main() -> None:
+    args = parse_args()
     torch.set_num_threads(1)
     settings = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
     result = {"benchmark": "update_floor", "torch": torch.__version__, "machine": platform.processor() or
