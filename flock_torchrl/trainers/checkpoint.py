@@ -1,10 +1,17 @@
-"""Checkpoints: written atomically, read with ``torch.load(weights_only=True)``, checked before use."""
+"""Checkpoints: written atomically, read with ``torch.load(weights_only=True)``, checked before use.
+
+Every checkpoint carries a SHA-256 digest of its payload (:func:`payload_digest`: every tensor's dtype, shape and
+bytes and every other value, in key order); :func:`load_checkpoint` recomputes it and refuses a file whose payload
+no longer matches (bit rot, a truncated copy, an edited file), naming the file. Checkpoints written before digests
+existed load with a warning that their integrity cannot be checked.
+"""
 from __future__ import annotations
 
-import contextlib
-import os
+import hashlib
+import logging
 import pickle
 import zipfile
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -14,11 +21,16 @@ from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import PrioritizedSampler
 
+from flock_torchrl.files import WriteFailedError, write_atomically
+
+logger = logging.getLogger(__name__)
+
 FORMAT = "flock_torchrl.checkpoint"
 VERSION = 2
 # Keys whose default changed since a format version, with the value that version's checkpoints were trained with
 # when their config lacks the key. Version 1 predates obstacle_order and always had the index layout.
 V1_ENV_DEFAULTS = {"obstacle_order": "index"}
+CHECKSUM_KEY = "checksum"  # {"algorithm": "sha256", "digest": hex} of everything else in the payload
 
 
 class CheckpointError(RuntimeError):
@@ -26,11 +38,11 @@ class CheckpointError(RuntimeError):
 
 
 def save_checkpoint(payload: dict[str, Any], path: str | Path) -> Path:
-    """Writes ``payload`` to ``path`` atomically: a crash mid-write leaves the previous file intact.
+    """Writes ``payload`` to ``path`` atomically, with its digest: a crash mid-write leaves the previous file intact.
 
     The payload goes to ``.<name>.tmp`` next to ``path``, is flushed to disk, then renamed over ``path``. A
     failed write (read-only directory, full disk) removes the temporary file, keeps the previous ``path`` and
-    raises :class:`CheckpointError` naming the path and the reason.
+    raises :class:`CheckpointError` naming the path and the reason (for a full disk, the space needed and free).
 
     Examples:
         >>> import tempfile
@@ -39,20 +51,62 @@ def save_checkpoint(payload: dict[str, Any], path: str | Path) -> Path:
         ...     load_checkpoint(path)["counters"]
         {'episodes': 3}
     """
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
+    body = {"format": FORMAT, "version": VERSION, **{k: v for k, v in payload.items() if k != CHECKSUM_KEY}}
+    body[CHECKSUM_KEY] = {"algorithm": "sha256", "digest": payload_digest(body)}
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(tmp, "wb") as handle:
-            torch.save({"format": FORMAT, "version": VERSION, **payload}, handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except OSError as error:
-        with contextlib.suppress(OSError):
-            tmp.unlink(missing_ok=True)
-        raise CheckpointError(f"cannot write checkpoint {str(path)!r}: {error.strerror or error}") from None
-    return path
+        return write_atomically(path, lambda handle: torch.save(body, handle), size_hint=_payload_bytes(body),
+                                what="checkpoint")
+    except WriteFailedError as error:
+        raise CheckpointError(str(error)) from None
+
+
+def payload_digest(payload: Mapping[str, Any]) -> str:
+    """The SHA-256 hex digest of a checkpoint payload, its ``checksum`` entry left out.
+
+    Tensors count by dtype, shape and bytes (on any device), containers by their keys in order, other values by
+    type and ``repr``: the digest of a payload and of its ``torch.load`` round trip agree.
+
+    Examples:
+        >>> a = payload_digest({"w": torch.ones(2), "n": 1})
+        >>> a == payload_digest({"n": 1, "w": torch.ones(2)}), a == payload_digest({"w": torch.ones(2), "n": 2})
+        (True, False)
+    """
+    digest = hashlib.sha256()
+    _feed(digest, {key: value for key, value in payload.items() if key != CHECKSUM_KEY})
+    return digest.hexdigest()
+
+
+def _feed(digest: Any, value: Any) -> None:
+    if isinstance(value, torch.Tensor):
+        flat = value.detach().to("cpu").contiguous().reshape(-1)
+        digest.update(f"T{flat.dtype}{tuple(value.shape)};".encode())
+        digest.update(flat.view(torch.uint8).numpy())
+    elif isinstance(value, np.ndarray):
+        digest.update(f"A{value.dtype}{value.shape};".encode())
+        digest.update(np.ascontiguousarray(value).view(np.uint8))
+    elif isinstance(value, Mapping):
+        items = sorted(value.items(), key=lambda item: (type(item[0]).__name__, str(item[0])))
+        digest.update(f"D{len(items)};".encode())
+        for key, item in items:
+            digest.update(f"{type(key).__name__}:{key!r};".encode())
+            _feed(digest, item)
+    elif isinstance(value, (list, tuple)):
+        digest.update(f"L{len(value)};".encode())
+        for item in value:
+            _feed(digest, item)
+    else:
+        digest.update(f"{type(value).__name__}:{value!r};".encode())
+
+
+def _payload_bytes(value: Any) -> int:
+    """The bytes of a payload's tensors: about the size of its file, named when the disk is full."""
+    if isinstance(value, torch.Tensor):
+        return value.numel() * value.element_size()
+    if isinstance(value, Mapping):
+        return sum(_payload_bytes(item) for item in value.values())
+    if isinstance(value, (list, tuple)):
+        return sum(_payload_bytes(item) for item in value)
+    return 0
 
 
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
@@ -66,10 +120,24 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
         raise CheckpointError(f"checkpoint {str(path)!r} is corrupt or not a torch file: {error}") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{str(path)!r} is not a flock_torchrl checkpoint (no '{FORMAT}' format tag)")
+    _check_digest(payload, path)
     payload = migrate(payload)
     if payload.get("version") != VERSION:
         raise CheckpointError(f"checkpoint {str(path)!r} has version {payload.get('version')!r}; expected {VERSION}")
     return payload
+
+
+def _check_digest(payload: dict[str, Any], path: Path) -> None:
+    recorded = payload.get(CHECKSUM_KEY)
+    if recorded is None:
+        logger.warning("checkpoint %s carries no checksum (written before checksums existed): its integrity "
+                       "cannot be checked", path)
+        return
+    if not isinstance(recorded, Mapping) or recorded.get("algorithm") != "sha256":
+        raise CheckpointError(f"checkpoint {str(path)!r} has an unreadable checksum entry {recorded!r}")
+    if payload_digest(payload) != recorded.get("digest"):
+        raise CheckpointError(f"checkpoint {str(path)!r} is damaged: its contents do not match the checksum it "
+                              "was written with (bit rot, a truncated copy or an edit); use another copy")
 
 
 def migrate(payload: dict[str, Any]) -> dict[str, Any]:
