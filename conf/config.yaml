@@ -27,7 +27,14 @@ hydra:
     dir: ${run_dir:${resume},outputs/${experiment_name}/${now:%Y-%m-%d_%H-%M-%S}}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${algorithm.name}_${env.scenario}_seed${seed}
-  output_subdir: ${hydra_subdir:${resume}}
+    # a function of the job's overrides, so that the same sweep launched again finds (and continues) its runs
+    subdir: ${sweep_subdir:${algorithm.name},${env.scenario},${seed},${hydra.job.override_dirname}}
+  output_subdir: ${hydra_subdir:${resume},${hydra.runtime.output_dir}}
   job:
     chdir: false
+    config:
+      override_dirname:
+        # algorithm, env, seed: already in the directory's name; the rest: logistics that a resume may change,
+        # so that a sweep launched again with other logging or cadence continues the same runs
+        exclude_keys: [algorithm, env, seed, logger, train.progress, train.eval_every, train.figure_every,
+                       train.checkpoint_every, train.keep_checkpoints, train.save_buffer, train.resume_without_buffer]

@@ -35,7 +35,8 @@ from flock_torchrl.config import validate_config
 from flock_torchrl.config.schema import EnvSchema
 from flock_torchrl.envs import FlockingEnv
 from flock_torchrl.evaluation import baseline_policy, evaluate, load_policy, resolve_checkpoint
-from flock_torchrl.hydra_app import CONFIG_PATH, setup
+from flock_torchrl.files import WriteFailedError, write_figure_atomically, write_path_atomically, write_text_atomically
+from flock_torchrl.hydra_app import CONFIG_PATH, ensure_run_dir, explicit_run_dir, setup
 from flock_torchrl.trainers.builders import make_env, set_threads
 from flock_torchrl.trainers.checkpoint import CheckpointError, load_checkpoint
 
@@ -110,6 +111,10 @@ def run(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dict[str, An
     env_cfg = cfg.env
     policy_name = cfg.policy
     payload = None
+    if policy_name != "maddpg" and cfg.checkpoint:
+        raise ValueError(f"policy={policy_name} evaluates the {policy_name} baseline and takes no checkpoint, but "
+                         f"checkpoint={cfg.checkpoint} was given: drop checkpoint= to evaluate the baseline, or drop "
+                         f"policy={policy_name} to evaluate the checkpoint")
     if policy_name == "maddpg":
         if not cfg.checkpoint:
             raise ValueError("policy=maddpg needs checkpoint=PATH or checkpoint=pretrained:<name>")
@@ -127,28 +132,31 @@ def run(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dict[str, An
     metrics.update(policy=policy_name, algorithm=algorithm, scenario=env.config.scenario, checkpoint=cfg.checkpoint,
                    seed=cfg.eval.seed)
     _write_figures(rollout, env, out_dir, cfg.eval.gif)
-    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    write_text_atomically(out_dir / "metrics.json", json.dumps(metrics, indent=2), what="metrics")
     return metrics
 
 
 def _write_figures(rollout: TensorDictBase, env: FlockingEnv, out_dir: Path, gif: bool) -> None:
+    """``trajectory.png`` and, with ``gif``, ``episode.gif``: each written whole or not at all."""
     import matplotlib.pyplot as plt
 
     from flock_torchrl.plotting import plot_trajectories, save_episode_gif
 
-    out_dir.mkdir(parents=True, exist_ok=True)
     figure = plot_trajectories(rollout, env.config, env_index=0)
-    figure.savefig(out_dir / "trajectory.png", dpi=100)
-    plt.close(figure)
+    try:
+        write_figure_atomically(figure, out_dir / "trajectory.png", dpi=100)
+    finally:
+        plt.close(figure)
     if gif:
-        save_episode_gif(rollout, env.config, out_dir / "episode.gif", env_index=0)
+        write_path_atomically(out_dir / "episode.gif",
+                              lambda tmp: save_episode_gif(rollout, env.config, tmp, env_index=0), what="animation")
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="config")
 def _main(cfg: DictConfig) -> None:
     try:
         metrics = run(cfg)
-    except (CheckpointError, ValueError) as error:
+    except (CheckpointError, WriteFailedError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         raise SystemExit(2) from None
     print(json.dumps(metrics))
@@ -156,6 +164,9 @@ def _main(cfg: DictConfig) -> None:
 
 def main() -> None:
     setup()
+    run_dir, _ = explicit_run_dir(sys.argv[1:])
+    if run_dir is not None:
+        ensure_run_dir(run_dir)
     _main()
 
 

@@ -56,6 +56,16 @@ def _free_bytes(path: Path) -> int | None:
     return None
 
 
+def _make_parent(path: Path) -> None:
+    """Creates ``path``'s parent directories; a file in the way is named (``mkdir`` would say 'File exists')."""
+    for ancestor in path.parents:
+        if ancestor.exists():
+            if not ancestor.is_dir():
+                raise NotADirectoryError(errno.ENOTDIR, "Not a directory", str(ancestor))
+            break
+    path.parent.mkdir(parents=True, exist_ok=True)
+
+
 def _open_temporary(path: Path) -> BinaryIO:
     """Opens the temporary file a write goes to first (a seam for fault-injection tests)."""
     return open(path, "wb")
@@ -106,7 +116,7 @@ def write_atomically(path: str | Path, write: Callable[[BinaryIO], None], *, siz
     tmp = path.with_name(f".{path.name}.tmp")
     handle: BinaryIO | None = None
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
+        _make_parent(path)
         if path.is_dir():
             raise IsADirectoryError(errno.EISDIR, "it is a directory", str(path))
         handle = _open_temporary(tmp)
@@ -142,7 +152,7 @@ def write_path_atomically(path: str | Path, write: Callable[[Path], None], *, wh
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
+        _make_parent(path)
         write(tmp)
         with open(tmp, "rb+") as handle:
             os.fsync(handle.fileno())

@@ -20,6 +20,7 @@ from __future__ import annotations
 import fcntl
 import logging
 import os
+import signal
 import sys
 from collections.abc import Collection, Sequence
 from pathlib import Path
@@ -29,12 +30,16 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import Override, OverrideType
-from omegaconf import DictConfig, OmegaConf
+from hydra.types import RunMode
+from omegaconf import DictConfig, OmegaConf, open_dict
 from tqdm.auto import tqdm
 
 from flock_torchrl.config import validate_config
-from flock_torchrl.hydra_app import CONFIG_PATH, _run_dir, setup
+from flock_torchrl.files import WriteFailedError
+from flock_torchrl.hydra_app import CONFIG_PATH, _run_dir, explicit_run_dir, setup
 from flock_torchrl.trainers.checkpoint import CheckpointError, load_checkpoint
+from flock_torchrl.trainers.maddpg_trainer import TrainingInterrupted
+from flock_torchrl.trainers.stop import StopRequest
 
 logger = logging.getLogger("flock_torchrl.train")
 
@@ -42,16 +47,49 @@ logger = logging.getLogger("flock_torchrl.train")
 # (env, algorithm, replay, model, seed, device, threads) is fixed by the checkpoint it continues.
 RESUMABLE_KEYS = (
     "train.episodes", "train.progress", "train.eval_every", "train.figure_every",
-    "train.checkpoint_every", "train.keep_checkpoints", "train.save_buffer",
+    "train.checkpoint_every", "train.keep_checkpoints", "train.save_buffer", "train.resume_without_buffer",
 )
 RESUMABLE_GROUPS = ("logger",)  # the group choice and every key under it
 LOCK_NAME = ".lock"
+# What a run leaves in its directory from its very start (Hydra writes .hydra/ before the job runs): a directory
+# holding any of these holds a run, which a fresh run must not write over.
+RUN_MARKERS = (".hydra", "checkpoints", "tensorboard", "csv", "train.log")
 
 _held: dict[Path, int] = {}  # run directory -> file descriptor holding its lock, for the life of the process
 
 
 class RunDirInUseError(RuntimeError):
     """Another live process holds the run directory's lock."""
+
+
+class RunDirHoldsRunError(RuntimeError):
+    """A fresh run was pointed at a directory that already holds a run."""
+
+
+def existing_run(run_dir: str | Path) -> Path | None:
+    """The first of :data:`RUN_MARKERS` found in ``run_dir``, or ``None`` when it holds no run.
+
+    Examples:
+        >>> import tempfile
+        >>> with tempfile.TemporaryDirectory() as d:
+        ...     before = existing_run(d)
+        ...     (Path(d) / "checkpoints").mkdir()
+        ...     before, existing_run(d).name
+        (None, 'checkpoints')
+    """
+    path = Path(run_dir)
+    return next((path / name for name in RUN_MARKERS if (path / name).exists()), None)
+
+
+def refuse_existing_run(run_dir: str | Path) -> None:
+    """Raises :class:`RunDirHoldsRunError` when ``run_dir`` holds a run, naming ``resume=`` and how to start over."""
+    found = existing_run(run_dir)
+    if found is not None:
+        d = str(run_dir)
+        raise RunDirHoldsRunError(
+            f"run directory {d!r} already holds a run ({str(found)!r} exists) and a fresh run would write over it: "
+            f"continue it with `flock-train resume={d}`, or start over on purpose by removing it first "
+            f"(`rm -r {d}`) or by choosing another hydra.run.dir")
 
 
 # --------------------------------------------------------------------------- the run directory's lock
@@ -101,11 +139,14 @@ def _fail(message: str) -> NoReturn:
     raise SystemExit(2)
 
 
-def _claim(run_dir: str | Path) -> None:
-    """:func:`hold_run_dir` for the command line: one line and exit status 2 instead of a traceback."""
+def _claim(run_dir: str | Path, fresh: bool) -> None:
+    """:func:`hold_run_dir` for the command line: one line and exit status 2 instead of a traceback. A ``fresh``
+    run is refused a directory that holds a run (checked once, before Hydra writes ``.hydra/`` into it)."""
     try:
+        if fresh and Path(run_dir).resolve() not in _held:
+            refuse_existing_run(run_dir)
         hold_run_dir(run_dir)
-    except RunDirInUseError as error:
+    except (RunDirInUseError, RunDirHoldsRunError) as error:
         _fail(str(error))
     except OSError as error:
         _fail(f"cannot write run directory {str(run_dir)!r}: {error.strerror or error}")
@@ -114,24 +155,17 @@ def _claim(run_dir: str | Path) -> None:
 def _claimed_run_dir(resume: str | None, default: str) -> str:
     """The ``run_dir`` resolver of flock-train: locks the directory before Hydra writes anything into it."""
     run_dir = _run_dir(resume, default)
-    _claim(run_dir)
+    _claim(run_dir, fresh=not resume)
     return run_dir
 
 
 def _claim_explicit_run_dir(argv: Sequence[str]) -> None:
     """Locks a literal ``hydra.run.dir=D`` of a single run before Hydra writes ``D/.hydra`` (the resolver that
     locks the default directory is not called then)."""
-    if {"-m", "--multirun"} & set(argv):
-        return
-    candidates = [arg for arg in argv if "=" in arg and not arg.startswith("-")]
-    try:
-        overrides = OverridesParser.create().parse_overrides(candidates)
-    except Exception:  # noqa: BLE001 - malformed overrides are Hydra's to report
-        return
-    for override in overrides:
-        value = override.value()
-        if override.key_or_group == "hydra.run.dir" and isinstance(value, str) and "${" not in value:
-            _claim(value)
+    run_dir, overrides = explicit_run_dir(argv)
+    if run_dir is not None:
+        resuming = any(o.key_or_group == "resume" and o.value() not in (None, "") for o in overrides)
+        _claim(run_dir, fresh=not resuming)
 
 
 # --------------------------------------------------------------------------- resume
@@ -153,6 +187,12 @@ def resumed_config(cfg: DictConfig, overrides: Sequence[str], groups: Collection
     """
     run_dir = Path(cfg.resume)
     payload = load_checkpoint(run_dir / "checkpoints" / "last.pt", map_location="cpu")
+    if payload["replay"] is None and not cfg.train.resume_without_buffer:
+        raise ValueError(
+            f"{str(run_dir / 'checkpoints' / 'last.pt')!r} holds no replay buffer (the run used "
+            "train.save_buffer=false), so a resume would not continue the run exactly: add "
+            "train.resume_without_buffer=true to go on from an empty buffer (weights, optimizers, counters, env "
+            "and random state are restored; updates wait until the buffer holds algorithm.batch_size transitions)")
     saved_values = OmegaConf.create(payload["config"])
     parsed = _parse(overrides)
     refused = [reason for reason in (_refusal(o, cfg, saved_values, groups, _saved_choices(run_dir))
@@ -213,37 +253,80 @@ def _saved_choices(run_dir: Path) -> dict[str, str]:
 
 
 # --------------------------------------------------------------------------- the job
+def _sweep_continuation(cfg: DictConfig, run_dir: Path) -> DictConfig:
+    """A sweep launched again continues its runs: a job whose directory holds ``last.pt`` resumes from it."""
+    if cfg.resume or not (run_dir / "checkpoints" / "last.pt").is_file():
+        return cfg
+    cfg = cfg.copy()
+    with open_dict(cfg):
+        cfg.resume = str(run_dir)
+    return cfg
+
+
 def run(cfg: DictConfig) -> dict[str, float]:
+    """Trains (or resumes) one run in Hydra's output directory; returns the final evaluation's metrics.
+
+    A fresh single run refuses a directory that holds a run. In a sweep (``-m``), a job whose directory holds a
+    run continues it from ``last.pt`` (bit-exact, as ``resume=`` is), a finished one is left as it is, and one
+    killed before its first checkpoint starts again with its stale scalars purged.
+    """
     from flock_torchrl.trainers.maddpg_trainer import MADDPGTrainer
 
-    payload = None
     hydra_cfg = HydraConfig.get()
+    output_dir = Path(hydra_cfg.runtime.output_dir)
+    sweep = hydra_cfg.mode == RunMode.MULTIRUN
+    if sweep:
+        cfg = _sweep_continuation(cfg, output_dir)
+    elif not cfg.resume and any((output_dir / name).exists() for name in ("checkpoints", "tensorboard", "csv")):
+        refuse_existing_run(output_dir)
+    payload = None
     if cfg.resume:
         cfg, payload = resumed_config(cfg, hydra_cfg.overrides.task, hydra_cfg.runtime.choices)
+        if sweep and payload["counters"]["episodes"] >= cfg.train.episodes:
+            tqdm.write(f"{cfg.resume}: finished ({payload['counters']['episodes']} episodes), left as it is",
+                       file=sys.stderr)
+            return dict(payload["loop"]["last_eval"])
     validate_config(cfg)
-    run_dir = Path(cfg.resume) if cfg.resume else Path(hydra_cfg.runtime.output_dir)
+    run_dir = Path(cfg.resume) if cfg.resume else output_dir
     hold_run_dir(run_dir)
     try:
-        trainer = MADDPGTrainer(cfg, run_dir, resume=payload)
-        if payload is not None:
-            logger.info("resumed %s at episode %d", run_dir, trainer.counters.episodes)
-        progress = tqdm(total=cfg.train.episodes, initial=trainer.counters.episodes, unit="ep",
-                        desc=f"{cfg.algorithm.name}/{cfg.env.scenario}", disable=not cfg.train.progress,
-                        dynamic_ncols=True, mininterval=1.0)
-        with progress:
-            metrics = trainer.train(progress)
-        trainer.logger.close()
+        metrics = _train(MADDPGTrainer(cfg, run_dir, resume=payload, purge_logs=sweep and payload is None), cfg)
     finally:
         release_run_dir(run_dir)
     logger.info("final evaluation: %s", metrics)
     return metrics
 
 
+def _train(trainer: Any, cfg: DictConfig) -> dict[str, float]:
+    if trainer.resumed:
+        logger.info("resumed %s at episode %d", trainer.run_dir, trainer.counters.episodes)
+        if trainer.buffer is not None and len(trainer.buffer) == 0 and trainer.counters.transitions:
+            logger.warning("resumed without the replay buffer (train.resume_without_buffer=true): it starts empty")
+    progress = tqdm(total=cfg.train.episodes, initial=trainer.counters.episodes, unit="ep",
+                    desc=f"{cfg.algorithm.name}/{cfg.env.scenario}", disable=not cfg.train.progress,
+                    dynamic_ncols=True, mininterval=1.0)
+    with progress, StopRequest() as stop:
+        try:
+            metrics = trainer.train(progress, stop=stop)
+        finally:
+            trainer.logger.close()
+    return metrics
+
+
+def _interrupted(error: TrainingInterrupted, run_dir: Path) -> NoReturn:
+    message = f"{error}; continue with `flock-train resume={run_dir}`"
+    logger.warning("%s", message)
+    print(message, file=sys.stderr)
+    raise SystemExit(128 + int(getattr(signal, error.signal_name)))
+
+
 @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="config")
 def _main(cfg: DictConfig) -> float:
     try:
         metrics = run(cfg)
-    except (CheckpointError, RunDirInUseError, ValueError) as error:
+    except TrainingInterrupted as error:
+        _interrupted(error, error.checkpoint.parent.parent)
+    except (CheckpointError, RunDirInUseError, RunDirHoldsRunError, WriteFailedError, ValueError) as error:
         _fail(str(error))
     except OSError as error:
         _fail(f"cannot write {str(error.filename)!r}: {error.strerror or error}")
@@ -251,10 +334,15 @@ def _main(cfg: DictConfig) -> float:
 
 
 def main() -> None:
-    setup()
-    OmegaConf.register_new_resolver("run_dir", _claimed_run_dir, replace=True)
-    _claim_explicit_run_dir(sys.argv[1:])
-    _main()
+    try:
+        setup()
+        OmegaConf.register_new_resolver("run_dir", _claimed_run_dir, replace=True)
+        _claim_explicit_run_dir(sys.argv[1:])
+        _main()
+    except KeyboardInterrupt:  # before training started, or a second Ctrl-C while the stop checkpoint was written
+        print("stopped: interrupted; the last checkpoint written, if any, is intact (resume=RUN_DIR continues it)",
+              file=sys.stderr)
+        raise SystemExit(128 + signal.SIGINT) from None
 
 
 if __name__ == "__main__":

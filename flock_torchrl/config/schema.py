@@ -120,6 +120,9 @@ class TrainSchema:
     figure_every: int = MISSING
     eval_seed: int = 1000  # (ours) in-training evaluation episodes; flock-eval uses eval.seed (123), its test set
     save_buffer: bool = True  # (ours) last.pt holds the replay buffer, so that a resumed run continues exactly
+    # (ours) resume=D from a last.pt without its buffer (save_buffer=false) only when asked: the run then goes on
+    # from an empty buffer, which is not the run it would have been
+    resume_without_buffer: bool = False
     save_best: bool = True  # (ours) keep checkpoints/best.pt, the policy of the best in-training evaluation
     # (ours) best = most quality-bar criteria met (success, CCBRR, CCBRO vs Olfati-Saber on the same episodes,
     # connectivity), then the closest misses, then the margin, then the return; 'return' ranks by the return

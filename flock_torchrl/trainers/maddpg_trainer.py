@@ -46,9 +46,18 @@ from flock_torchrl.trainers.checkpoint import (
     tensordict_state,
 )
 from flock_torchrl.trainers.run_logger import RunLogger
+from flock_torchrl.trainers.stop import StopRequest
 from flock_torchrl.trainers.timing import PhaseTimer
 
 logger = logging.getLogger(__name__)
+
+
+class TrainingInterrupted(Exception):
+    """The loop stopped on a signal after writing ``checkpoint`` (a resume continues from it exactly)."""
+
+    def __init__(self, signal_name: str, episodes: int, checkpoint: Path) -> None:
+        super().__init__(f"stopped by {signal_name} at episode {episodes}; saved {str(checkpoint)!r}")
+        self.signal_name, self.episodes, self.checkpoint = signal_name, episodes, checkpoint
 
 
 @dataclass
@@ -86,7 +95,8 @@ class MADDPGTrainer:
         >>> # trainer = MADDPGTrainer(cfg, run_dir, resume=load_checkpoint(run_dir / "checkpoints" / "last.pt"))
     """
 
-    def __init__(self, cfg: DictConfig, run_dir: str | Path, resume: dict[str, Any] | None = None) -> None:
+    def __init__(self, cfg: DictConfig, run_dir: str | Path, resume: dict[str, Any] | None = None,
+                 purge_logs: bool = False) -> None:
         self.cfg = cfg
         self.run_dir = Path(run_dir)
         set_threads(cfg.num_threads)
@@ -101,7 +111,8 @@ class MADDPGTrainer:
         self.policy = TensorDictSequential(self.loss.actor_network, self.noise)
         self.buffer = make_replay(cfg, cfg.device)
         self.beta_scheduler = make_beta_scheduler(cfg, self.buffer)
-        resume_step = None if resume is None else int(resume["counters"]["episodes"])
+        # purge_logs: a fresh start in a directory whose earlier attempt logged scalars but never checkpointed
+        resume_step = (0 if purge_logs else None) if resume is None else int(resume["counters"]["episodes"])
         self.logger = RunLogger(cfg.logger.backend, self.run_dir, resume_step=resume_step)
         self.counters = Counters(updates_due_at=cfg.algorithm.learning_starts)
         self._td = self.env.reset() if resume is None else None
@@ -112,6 +123,7 @@ class MADDPGTrainer:
         self._transitions_per_s = 0.0
         self._clock = (time.perf_counter(), 0)
         self.timer = PhaseTimer()
+        self.resumed = resume is not None
         if resume is not None:
             self.load_state(resume)
 
@@ -378,6 +390,13 @@ class MADDPGTrainer:
             old.unlink()
         return path
 
+    def save_last(self) -> Path:
+        """``checkpoints/last.pt`` alone, at the top of the loop (where a periodic checkpoint leaves it): a stop."""
+        with self.timer("checkpoint"):
+            self.logger.flush()
+            return save_checkpoint(self.state(with_buffer=self.cfg.train.save_buffer),
+                                   self.run_dir / "checkpoints" / "last.pt")
+
     def _progress_fields(self) -> dict[str, str]:
         return {
             "env_steps/s": f"{self._transitions_per_s:,.0f}",
@@ -393,14 +412,20 @@ class MADDPGTrainer:
             path.write_text(OmegaConf.to_yaml(self.cfg, resolve=True))
 
     # ------------------------------------------------------------------ main loop
-    def train(self, progress: Any = None) -> dict[str, float]:
-        """Runs until ``train.episodes``; returns the last evaluation's metrics."""
+    def train(self, progress: Any = None, stop: StopRequest | None = None) -> dict[str, float]:
+        """Runs until ``train.episodes``; returns the last evaluation's metrics.
+
+        Raises:
+            TrainingInterrupted: ``stop`` was requested (SIGINT, SIGTERM); ``last.pt`` was written first.
+        """
         cfg = self.cfg.train
         total = cfg.episodes
-        if self.counters.episodes == 0:
+        if not self.resumed:
             self.logger.log_hparams(self.cfg)
             self._write_config()
         while self.counters.episodes < total:
+            if stop is not None and stop.requested:
+                raise TrainingInterrupted(str(stop.signal_name), self.counters.episodes, self.save_last())
             finished = self.collect_step()
             while self.updates_due():
                 self.update_round()

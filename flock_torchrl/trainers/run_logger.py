@@ -10,6 +10,8 @@ from matplotlib.figure import Figure
 from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import TensorboardLogger, get_logger
 
+from flock_torchrl.files import write_figure_atomically
+
 logger = logging.getLogger(__name__)
 BACKENDS = ("tensorboard", "csv", "none")
 
@@ -80,8 +82,7 @@ class RunLogger:
         )
 
     def log_figure(self, name: str, figure: Figure, step: int) -> Path:
-        path = self.figure_dir / f"{name.replace('/', '_')}_{step:08d}.png"
-        figure.savefig(path, dpi=100)
+        path = write_figure_atomically(figure, self.figure_dir / f"{name.replace('/', '_')}_{step:08d}.png", dpi=100)
         if self.backend == "tensorboard":
             self._logger.experiment.add_figure(name, figure, global_step=step, close=False)
         return path

@@ -35,7 +35,7 @@ def test_full_disk_keeps_the_previous_checkpoint_and_leaves_no_temporary_file(tm
     monkeypatch.setattr(checkpoint.torch, "save", full_disk)
     with pytest.raises(CheckpointError) as error:
         save_checkpoint({"counters": {"episodes": 80}}, path)
-    assert str(error.value) == f"cannot write checkpoint {str(path)!r}: No space left on device"
+    assert str(error.value).startswith(f"cannot write checkpoint {str(path)!r}: no space left on the device (")
     monkeypatch.undo()
     assert sorted(p.name for p in path.parent.iterdir()) == ["last.pt"]
     previous = load_checkpoint(path)
@@ -52,7 +52,7 @@ def test_checkpoint_under_a_file_names_the_path(tmp_path):
 def test_run_dir_under_a_file_is_one_line(tmp_path, capsys):
     (tmp_path / "file").write_text("")
     run_dir = tmp_path / "file" / "run"
-    line = _one_line_error(capsys, lambda: _claim(run_dir))
+    line = _one_line_error(capsys, lambda: _claim(run_dir, fresh=True))
     assert line == f"error: cannot write run directory {str(run_dir)!r}: Not a directory"
 
 
@@ -62,7 +62,7 @@ def test_read_only_run_dir_is_one_line(tmp_path, capsys):
     read_only.mkdir()
     read_only.chmod(stat.S_IRUSR | stat.S_IXUSR | stat.S_IRGRP | stat.S_IXGRP | stat.S_IROTH | stat.S_IXOTH)
     try:
-        line = _one_line_error(capsys, lambda: _claim(read_only / "run"))
+        line = _one_line_error(capsys, lambda: _claim(read_only / "run", fresh=True))
     finally:
         read_only.chmod(stat.S_IRWXU)
     assert line == f"error: cannot write run directory {str(read_only / 'run')!r}: Permission denied"

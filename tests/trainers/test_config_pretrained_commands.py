@@ -4,8 +4,8 @@ to the YAML's config.
 What is compared: everything that changes the training updates (seed, env with its reward, algorithm, model,
 replay, train.episodes, which sets the noise, beta and learning-rate schedules). What is ignored, and why:
 
-- train.eval_every, eval_episodes, eval_seed, checkpoint_every, keep_checkpoints, save_buffer, save_best, best_by,
-  figure_every, progress: which checkpoints are written and which one is best.pt, not the updates (the in-training
+- train.eval_every, eval_episodes, eval_seed, checkpoint_every, keep_checkpoints, save_buffer,
+  resume_without_buffer, save_best, best_by, figure_every, progress: which checkpoints are written and which one is best.pt, not the updates (the in-training
   evaluation has its own env generator);
 - eval.*, logger, device, num_threads, resume, checkpoint, policy: flock-eval's settings and logistics;
 - env.obstacle_order when the scenario has at most one obstacle: the observation is the same either way.
@@ -30,7 +30,7 @@ SIX_ROBOTS = ["free_per_maddpg_n6", "static_per_maddpg_n6"]  # shared set polici
 PREFIX = "# command: flock-train "
 IGNORED = {"eval", "logger", "device", "num_threads", "resume", "checkpoint", "policy"}
 IGNORED_TRAIN = {"eval_every", "eval_episodes", "eval_seed", "checkpoint_every", "keep_checkpoints", "save_buffer",
-                 "save_best", "best_by", "figure_every", "progress"}
+                 "resume_without_buffer", "save_best", "best_by", "figure_every", "progress"}
 
 
 def comparable(config: dict) -> dict:

@@ -37,7 +37,8 @@ def assert_identical(a, b, where="payload"):
 
 
 def without_config(payload: dict) -> dict:
-    return {key: value for key, value in payload.items() if key != "config"}
+    """The payload less its config (a resumed run records ``resume=``) and the checksum that covers the config."""
+    return {key: value for key, value in payload.items() if key not in ("config", "checksum")}
 
 
 def csv_rows(run_dir: Path) -> dict[str, str]:

@@ -16,12 +16,14 @@ def test_sweep_runs_every_combination(tmp_path, launcher):
     run_cli("flock_torchrl.train", "-m", *TINY, "algorithm=maddpg,per_maddpg", "seed=0,1",
             f"hydra/launcher={launcher}", *extra, f"hydra.sweep.dir={tmp_path}")
     runs = sorted(p.name for p in tmp_path.iterdir() if p.is_dir() and not p.name.startswith("."))
-    expected = ["maddpg_static_seed0", "maddpg_static_seed1", "per_maddpg_static_seed0", "per_maddpg_static_seed1"]
-    assert [r for r in runs if r in expected] == expected
-    for name in expected:
+    # <algorithm>_<scenario>_seed<seed>_<hash of the other overrides>, the same hash for every job of the sweep
+    prefixes = ["maddpg_static_seed0", "maddpg_static_seed1", "per_maddpg_static_seed0", "per_maddpg_static_seed1"]
+    assert [name.rsplit("_", 1)[0] for name in runs] == prefixes
+    assert len({name.rsplit("_", 1)[1] for name in runs}) == 1
+    for name in runs:
         payload = torch.load(tmp_path / name / "checkpoints" / "last.pt", weights_only=True)
         assert payload["counters"]["episodes"] == 40
-        assert payload["config"]["seed"] == int(name[-1])
+        assert payload["config"]["seed"] == int(name.rsplit("_", 1)[0][-1])
         assert (tmp_path / name / ".hydra" / "config.yaml").is_file()
 
 
