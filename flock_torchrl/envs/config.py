@@ -73,15 +73,15 @@ class RewardConfig:
     def validate(self, prefix: str = "reward.") -> RewardConfig:
         """Raises ``ValueError`` naming the first field (as ``prefix + name``) whose value is out of range."""
         if self.cohesion_cap is not None and not (
-            isinstance(self.cohesion_cap, (int, float)) and math.isfinite(self.cohesion_cap) and self.cohesion_cap > 0
+            _is_number(self.cohesion_cap) and math.isfinite(self.cohesion_cap) and self.cohesion_cap > 0
         ):
             raise ValueError(f"{prefix}cohesion_cap must be null or a finite number > 0, got {self.cohesion_cap!r}")
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name == "cohesion_cap":
                 continue
-            if not (isinstance(value, (int, float)) and math.isfinite(value)):
-                raise ValueError(f"{prefix}{f.name} must be finite, got {value!r}")
+            if not (_is_number(value) and math.isfinite(value)):
+                raise ValueError(f"{prefix}{f.name} must be finite (an int or float), got {value!r}")
             if f.name.startswith("w_") and value < 0:
                 raise ValueError(f"{prefix}{f.name} must be >= 0 (the paper's weights are positive), got {value!r}")
             if f.name.endswith("_margin") and value < 0:
@@ -193,6 +193,14 @@ class FlockingConfig:
             _check_number(getattr(self, name), f"{prefix}{name}", "> 0", lambda v: v > 0)
         for name in ("robot_radius", "obstacle_radius", "obstacle_max_speed", "spawn_clearance", "smooth_min_speed"):
             _check_number(getattr(self, name), f"{prefix}{name}", ">= 0", lambda v: v >= 0)
+        if not (isinstance(self.start_center, (tuple, list)) and len(self.start_center) == 2
+                and all(_is_number(v) and math.isfinite(v) for v in self.start_center)):
+            raise ValueError(f"{prefix}start_center must be 2 finite numbers (x, y), got {self.start_center!r}")
+        if not isinstance(self.wall_zero_velocity, bool):
+            raise ValueError(f"{prefix}wall_zero_velocity must be a bool, got {self.wall_zero_velocity!r}")
+        if not isinstance(self.reward, RewardConfig):
+            raise ValueError(f"{prefix}reward must be a RewardConfig (FlockingConfig.from_dict builds one from a "
+                             f"dict), got {self.reward!r}")
         if self.obstacle_order not in OBSTACLE_ORDERS:
             raise ValueError(
                 f"unknown {prefix}obstacle_order {self.obstacle_order!r}; expected one of {list(OBSTACLE_ORDERS)}"
@@ -246,8 +254,13 @@ def _check_int(value: Any, key: str, low: int, alternative: str = "") -> None:
         raise ValueError(f"{key} must be an int >= {low}{' ' + alternative if alternative else ''}, got {value!r}")
 
 
+def _is_number(value: Any) -> bool:
+    """An int or a float, not a bool (``True`` is an int to Python, never a length or a weight here)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def _check_number(value: Any, key: str, bound: str, holds: Callable[[float], bool]) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and holds(value)):
+    if not (_is_number(value) and math.isfinite(value) and holds(value)):
         raise ValueError(f"{key} must be a finite number {bound}, got {value!r}")
 
 
