@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -10,6 +11,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
+from torchrl.envs.utils import MarlGroupMapType
 
 from flock_torchrl.envs.config import FlockingConfig
 from flock_torchrl.envs.kernel import (
@@ -33,7 +35,9 @@ logger = logging.getLogger(__name__)
 
 STATE_KEYS = ("robot_pos", "robot_vel", "obstacle_pos", "obstacle_vel", "target_pos")
 GROUP = "agents"
+ACTION_KEY = (GROUP, "action")
 RENDER_MODES = ("rgb_array",)
+SEED_LIMIT = 2**64  # torch.Generator.manual_seed takes seeds in [0, 2**64)
 _SAVED_TENSORS = ("_pos", "_vel", "_obstacle_pos", "_obstacle_vel", "_target", "_steps")  # what state_dict holds
 _STATE_LAYOUT = {"robot_pos": "_pos", "robot_vel": "_vel", "obstacle_pos": "_obstacle_pos",
                  "obstacle_vel": "_obstacle_vel", "target_pos": "_target"}  # state key -> env-last attribute
@@ -56,8 +60,15 @@ class FlockingEnv(EnvBase):
     paper's acceleration clip). A *finite* action outside the box is therefore not rejected: it is scaled down
     along its own direction to norm ``F``, exactly, whatever its magnitude or dtype (a float64 ``1e39`` or a
     float32 ``3e38`` gives the full force ``F`` in its direction). A NaN or inf action raises ``ValueError``
-    naming the value, the env and the robot (unless ``validate_actions=False``). :meth:`step` before the first
-    :meth:`reset` raises ``RuntimeError``.
+    naming the value, the env and the robot (unless ``validate_actions=False``). Actions may be of any float or
+    int dtype; a bool or complex action raises ``TypeError``, an action on another device than the env's (or a
+    ``meta`` tensor) ``ValueError``, a step without an action ``KeyError``. :meth:`step` before the first
+    :meth:`reset`, or on an env whose episode already ran ``max_steps`` steps and was not reset, raises
+    ``RuntimeError`` (``rollout`` and ``step_and_maybe_reset`` reset such envs themselves).
+
+    Seeding: ``reset(seed=s)`` is ``set_seed(s)`` followed by ``reset()`` (TorchRL seeds envs through
+    :meth:`set_seed`; this spelling is the Gymnasium / PettingZoo one). A seed is a Python or numpy int in
+    ``[0, 2**64)``; anything else raises naming it. ``reset`` takes no other keyword.
 
     Args:
         num_envs: batch size B.
@@ -76,6 +87,13 @@ class FlockingEnv(EnvBase):
         auto_compile: the thresholds of ``compile_kernel=None`` (:class:`~flock_torchrl.envs.kernel.AutoCompile`).
         continuous_actions: accepted for drop-in use where ``VmasEnv(..., continuous_actions=True)`` was built;
             the actions are always continuous forces, so ``False`` raises ``ValueError``.
+        n_agents: ``VmasEnv``'s name for the number of robots (TorchRL's multi-agent scripts pass it): the same as
+            ``n_robots``; giving both with different values raises ``ValueError``.
+        group_map: ``VmasEnv``'s agent grouping. Every robot is in the one group ``"agents"``, so
+            ``MarlGroupMapType.ALL_IN_ONE_GROUP``, ``None`` or a dict equal to :attr:`group_map` are accepted; any
+            other grouping (e.g. ``ONE_GROUP_PER_AGENT``) raises ``ValueError``.
+        categorical_actions: accepted and ignored, as ``VmasEnv`` ignores it for continuous actions (it only
+            chooses the encoding of discrete ones); must be a bool.
 
     Examples:
         >>> from flock_torchrl.envs import FlockingEnv
@@ -106,16 +124,22 @@ class FlockingEnv(EnvBase):
         compile_kernel: bool | None = None,
         continuous_actions: bool = True,
         auto_compile: AutoCompile | None = None,
+        n_agents: int | None = None,
+        group_map: MarlGroupMapType | Mapping[str, list[str]] | None = None,
+        categorical_actions: bool = True,
         **overrides: Any,
     ) -> None:
-        if not isinstance(num_envs, int) or num_envs < 1:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
         if continuous_actions is not True:
             raise ValueError(f"FlockingEnv's actions are continuous forces; continuous_actions={continuous_actions!r}"
                              " is not supported")
+        _check_options(validate_actions, compile_kernel, categorical_actions, config, auto_compile)
         config = config or FlockingConfig()
         if scenario is not None:
             overrides["scenario"] = scenario
+        if n_agents is not None:
+            overrides["n_robots"] = _n_robots_from_n_agents(n_agents, overrides.get("n_robots"))
         unknown = set(overrides) - set(FlockingConfig.__dataclass_fields__)
         if unknown:
             raise TypeError(f"unknown FlockingEnv option(s) {sorted(unknown)}")
@@ -123,6 +147,7 @@ class FlockingEnv(EnvBase):
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.num_envs = num_envs
         self.n_robots = self.config.n_robots
+        self._check_group_map(group_map)
         self._env_batch, self._agent_batch = torch.Size([num_envs]), torch.Size([num_envs, self.n_robots])
         self.n_obstacles = self.config.num_obstacles
         self.validate_actions = validate_actions
@@ -138,6 +163,9 @@ class FlockingEnv(EnvBase):
         self._make_specs()
         self._allocate_state()
         self._started = False  # set by the first reset that covers every env
+        # Host-side upper bound of max(step_count) (None: unknown), kept without a device sync: refusing a step past
+        # max_steps reads the device only once an episode may have ended.
+        self._step_bound: int | None = 0
         self.rng = torch.Generator(device=self.device)
         self.set_seed(int(torch.empty((), dtype=torch.int64).random_().item()) if seed is None else seed)
 
@@ -156,6 +184,19 @@ class FlockingEnv(EnvBase):
     def group_map(self) -> dict[str, list[str]]:
         """``{"agents": agent_names}``: every robot in the one group ``"agents"``."""
         return {GROUP: self.agent_names}
+
+    def _check_group_map(self, group_map: Any) -> None:
+        """Raises ``ValueError`` unless ``group_map`` (the constructor's) asks for the one group ``"agents"``."""
+        if group_map is None or group_map is MarlGroupMapType.ALL_IN_ONE_GROUP:
+            return
+        if isinstance(group_map, Mapping) and all(isinstance(v, (list, tuple)) for v in group_map.values()):
+            if {key: list(value) for key, value in group_map.items()} == self.group_map:
+                return
+        raise ValueError(
+            f"unsupported group_map {group_map!r}: FlockingEnv puts every robot in the one group {GROUP!r}; expected "
+            f"None, MarlGroupMapType.ALL_IN_ONE_GROUP or {self.group_map} (per-robot data is "
+            f"td[{GROUP!r}][..., i, :])"
+        )
 
     # ------------------------------------------------------------------ specs
     def _make_specs(self) -> None:
@@ -208,10 +249,19 @@ class FlockingEnv(EnvBase):
 
     # ------------------------------------------------------------------ seeding
     def _set_seed(self, seed: int | None) -> None:
-        self.rng.manual_seed(int(seed) if seed is not None else 0)
+        self.rng.manual_seed(_checked_seed(seed) if seed is not None else 0)
 
     # ------------------------------------------------------------------ reset / step
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+    def _reset(
+        self, tensordict: TensorDictBase | None = None, seed: int | None = None, **kwargs: Any
+    ) -> TensorDictBase:
+        if kwargs:
+            raise TypeError(
+                f"FlockingEnv.reset() got unexpected keyword argument(s) {sorted(kwargs)}; it takes a tensordict "
+                "(with an optional '_reset' mask) and seed"
+            )
+        if seed is not None:
+            self._set_seed(seed)  # reset(seed=s) is set_seed(s) followed by reset()
         mask = None if tensordict is None else tensordict.get("_reset", None)
         if mask is None:
             idx = torch.arange(self.num_envs, device=self.device)
@@ -234,6 +284,8 @@ class FlockingEnv(EnvBase):
         self._obstacle_pos = _assign_envs(self._obstacle_pos, idx, obstacle_pos.permute(1, 2, 0))
         self._obstacle_vel = _assign_envs(self._obstacle_vel, idx, obstacle_vel.permute(1, 2, 0))
         self._steps = self._steps.index_put((idx,), torch.zeros((), dtype=torch.int64, device=self.device))
+        if count == self.num_envs:
+            self._step_bound = 0  # else the bound of the envs not reset still holds
         zero = torch.zeros((), dtype=self._dtype, device=self.device)
         self._info = {key: value.index_put((idx,), zero) for key, value in self._info.items()}
         self._refresh_public_world()
@@ -250,8 +302,12 @@ class FlockingEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         if not self._started:
             raise RuntimeError("call reset() before step(): FlockingEnv has no episode to step yet")
-        action = tensordict.get(("agents", "action"))
+        action = tensordict.get(ACTION_KEY, None)
+        if action is None:
+            raise KeyError(f"step() needs the action {ACTION_KEY} in its tensordict, which has none: set "
+                           f"td{list(ACTION_KEY)} (from a policy, or env.rand_action(td))")
         largest = self._check_action(action)
+        self._check_episodes_running()
         self._pos, self._vel, obstacle_pos, obstacle_vel, observation, reward, self._info = self._run_kernel(
             self._bounded_action(action, largest).permute(1, 2, 0)
         )
@@ -259,6 +315,7 @@ class FlockingEnv(EnvBase):
             self._obstacle_pos, self._obstacle_vel = obstacle_pos, obstacle_vel
             self._refresh_public_world()
         self._steps = self._steps + 1
+        self._step_bound += 1
         truncated = self._steps >= self.config.max_steps
         return self._output(observation, torch.zeros_like(truncated), truncated, reward=reward)
 
@@ -295,15 +352,42 @@ class FlockingEnv(EnvBase):
         world = self._world()
         return observe(world, geometry(world), self._topology, self.config)
 
-    def _check_action(self, action: torch.Tensor) -> float | None:
-        """Raises on a wrong shape, or (with ``validate_actions``) a NaN or inf; returns ``max |action|`` when
-        validated (the one device sync of the step), else ``None``."""
+    def _check_episodes_running(self) -> None:
+        """Raises ``RuntimeError`` naming the envs whose episode already ran ``max_steps`` steps.
+
+        Reads the device only when the host-side bound of the step counts says an episode may have ended.
+        """
+        limit = self.config.max_steps
+        if self._step_bound is not None and self._step_bound < limit:
+            return
+        steps = self._steps.reshape(-1)
+        self._step_bound = int(steps.max())
+        if self._step_bound >= limit:
+            ended = (steps >= limit).nonzero().squeeze(-1).tolist()
+            raise RuntimeError(
+                f"env(s) {ended} already ran max_steps={limit} steps (step_count {steps[ended[0]].item()}) and were "
+                "not reset: reset them (env.reset(), or a '_reset' mask) before stepping again; env.rollout(...) "
+                "and env.step_and_maybe_reset(...) do that themselves"
+            )
+
+    def _check_action(self, action: Any) -> float | None:
+        """Raises on an action that is not a real tensor of the env's device and shape, or (with
+        ``validate_actions``) on a NaN or inf; returns ``max |action|`` when validated (the one device sync of the
+        step), else ``None``."""
+        if not isinstance(action, torch.Tensor):
+            raise TypeError(f"action {ACTION_KEY} must be a torch.Tensor, got {type(action).__name__} {action!r}")
+        if action.dtype == torch.bool or action.is_complex():
+            raise TypeError(f"action {ACTION_KEY} must hold real forces (a float or int dtype), got {action.dtype}")
+        if action.device != self.device:
+            raise ValueError(f"action {ACTION_KEY} is on device {action.device}; this FlockingEnv runs on "
+                             f"{self.device} (move it with .to(env.device))")
         expected = (self.num_envs, self.n_robots, 2)
         if tuple(action.shape) != expected:
-            raise ValueError(f"action ('agents', 'action') must have shape {list(expected)}, got {list(action.shape)}")
+            raise ValueError(f"action {ACTION_KEY} must have shape {list(expected)}, got {list(action.shape)}")
         if not self.validate_actions:
             return None
-        largest = float(action.abs().max())  # NaN propagates through max, inf stays inf
+        # NaN propagates through max, inf stays inf; detached, so that an action that requires grad reads alike
+        largest = float(action.detach().abs().max())
         if not math.isfinite(largest):
             bad = ~torch.isfinite(action)
             env, robot, coord = bad.nonzero()[0].tolist()
@@ -390,12 +474,15 @@ class FlockingEnv(EnvBase):
         """
         if mode not in RENDER_MODES:
             raise ValueError(f"unsupported render mode {mode!r}; FlockingEnv renders only {list(RENDER_MODES)}")
-        if not isinstance(env_index, int) or not 0 <= env_index < self.num_envs:
-            raise ValueError(f"env_index {env_index!r} out of range for a batch of {self.num_envs} envs")
+        if isinstance(env_index, bool) or not isinstance(env_index, int) or not 0 <= env_index < self.num_envs:
+            raise ValueError(f"env_index {env_index!r} out of range for a batch of {self.num_envs} envs "
+                             f"(an int in [0, {self.num_envs}))")
         if agent_index_focus is not None and (
-            not isinstance(agent_index_focus, int) or not 0 <= agent_index_focus < self.n_robots
+            isinstance(agent_index_focus, bool) or not isinstance(agent_index_focus, int)
+            or not 0 <= agent_index_focus < self.n_robots
         ):
-            raise ValueError(f"agent_index_focus {agent_index_focus!r} out of range for {self.n_robots} agents")
+            raise ValueError(f"agent_index_focus {agent_index_focus!r} out of range for {self.n_robots} agents "
+                             f"(None or an int in [0, {self.n_robots}))")
         if not self._started:
             raise RuntimeError("call reset() before render(): FlockingEnv has no episode to draw yet")
         robots, obstacles, target = (
@@ -436,6 +523,7 @@ class FlockingEnv(EnvBase):
             setattr(self, name, saved.to(device=current.device, dtype=current.dtype))
         self._info = {key: value.to(self.device) for key, value in state["info"].items()}
         self._started = bool(state.get("started", True))  # a state saved mid-run comes from a reset env
+        self._step_bound = None  # read from the restored step counts at the next step
         self._refresh_public_world()
         self.rng.set_state(state["rng"].cpu())
 
@@ -457,7 +545,7 @@ class FlockingEnv(EnvBase):
         converted = {key: self._converted_state(key, value) for key, value in state.items()}
         for key, value in converted.items():  # assigned only once every key has passed its checks
             if key == "step_count":
-                self._steps = value
+                self._steps, self._step_bound = value, None
             else:
                 setattr(self, _STATE_LAYOUT[key], value)
         self._refresh_public_world()
@@ -468,7 +556,15 @@ class FlockingEnv(EnvBase):
         """One ``set_state`` entry checked (key, finiteness after the cast, shape) in the internal layout."""
         if key == "step_count":
             value = torch.as_tensor(value, device=self.device)
+            if value.dtype == torch.bool or value.is_complex():
+                raise TypeError(f"state 'step_count' must hold whole numbers, got dtype {value.dtype}")
             _check_finite(key, value)
+            limit = self.config.max_steps
+            whole = value.round() if value.is_floating_point() else value
+            bad = ((value < 0) | (value > limit) | (value != whole)).reshape(-1)
+            if bool(bad.any()):
+                raise ValueError(f"state 'step_count' must hold whole numbers in [0, max_steps={limit}], "
+                                 f"got {value.reshape(-1)[bad][0].item()}")
             return value.to(torch.int64).reshape(self.num_envs, 1).clone()
         if key not in _STATE_LAYOUT:
             raise KeyError(f"unknown state key {key!r}; expected one of {sorted([*_STATE_LAYOUT, 'step_count'])}")
@@ -480,6 +576,41 @@ class FlockingEnv(EnvBase):
         if tuple(value.shape) != expected:
             raise ValueError(f"state {key!r} must have shape {list(expected)}, got {list(value.shape)}")
         return value.permute(1, 2, 0).contiguous()
+
+
+def _checked_seed(seed: Any) -> int:
+    """``seed`` as an int in ``[0, 2**64)``; ``TypeError`` / ``ValueError`` naming it otherwise."""
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise TypeError(f"seed must be a Python or numpy int in [0, 2**64) (TorchRL seeds an env through "
+                        f"env.set_seed(seed)), got {seed!r} of type {type(seed).__name__}")
+    if not 0 <= int(seed) < SEED_LIMIT:
+        raise ValueError(f"seed must be an int in [0, 2**64), got {seed!r}")
+    return int(seed)
+
+
+def _n_robots_from_n_agents(n_agents: Any, n_robots: Any) -> int:
+    """``n_agents`` (``VmasEnv``'s name for ``n_robots``) checked, and against an ``n_robots`` also given."""
+    if isinstance(n_agents, bool) or not isinstance(n_agents, int) or n_agents < 1:
+        raise ValueError(f"n_agents (the number of robots, n_robots) must be an int >= 1, got {n_agents!r}")
+    if n_robots is not None and n_robots != n_agents:
+        raise ValueError(f"n_agents={n_agents!r} and n_robots={n_robots!r} conflict: both are the number of robots "
+                         "(n_agents is VmasEnv's name for it); pass one of them")
+    return n_agents
+
+
+def _check_options(
+    validate_actions: Any, compile_kernel: Any, categorical_actions: Any, config: Any, auto_compile: Any
+) -> None:
+    """Raises ``TypeError`` naming the first :class:`FlockingEnv` option whose value has the wrong type."""
+    for name, value, accepted, expected in (
+        ("validate_actions", validate_actions, (bool,), "a bool"),
+        ("compile_kernel", compile_kernel, (bool, type(None)), "a bool or None"),
+        ("categorical_actions", categorical_actions, (bool,), "a bool"),
+        ("config", config, (FlockingConfig, type(None)), "a FlockingConfig or None"),
+        ("auto_compile", auto_compile, (AutoCompile, type(None)), "an AutoCompile or None"),
+    ):
+        if not isinstance(value, accepted):
+            raise TypeError(f"FlockingEnv option {name} must be {expected}, got {value!r}")
 
 
 def _check_finite(key: str, value: torch.Tensor) -> None:

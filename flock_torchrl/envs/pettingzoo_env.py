@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import functools
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -35,8 +36,13 @@ class FlockingParallelEnv(ParallelEnv):
     * Actions are handled exactly as :class:`FlockingEnv` handles them, by the same code: a finite action
       outside the Box ``[-F, F]^2`` is scaled down along its direction to the force of norm ``F``; a NaN or inf
       action raises ``ValueError`` naming the value. Actions keep their dtype up to the simulator (a float64
-      ``1e39`` is clipped, not turned into inf by a float32 cast).
-    * ``render_mode="rgb_array"``: :meth:`render` returns the frame :meth:`FlockingEnv.render` draws.
+      ``1e39`` is clipped, not turned into inf by a float32 cast). An action is 2 real numbers: a numpy array,
+      a list or tuple, or a torch tensor (detached, moved to the simulator's device); anything else, a missing
+      agent, or an agent that is not running raises ``ValueError`` naming it.
+    * :meth:`reset` takes ``seed`` as :meth:`FlockingEnv.set_seed` does (a Python or numpy int in ``[0, 2**64)``);
+      ``options`` (a dict or ``None``) are accepted and ignored, as PettingZoo's API test expects.
+    * ``render_mode="rgb_array"``: :meth:`render` returns the frame :meth:`FlockingEnv.render` draws. There is
+      no window, so ``"human"`` (and any other mode) raises ``ValueError`` naming the supported modes.
 
     Args:
         scenario: ``"free"``, ``"static"`` or ``"dynamic"``.
@@ -72,7 +78,11 @@ class FlockingParallelEnv(ParallelEnv):
         **overrides: Any,
     ) -> None:
         if render_mode is not None and render_mode not in RENDER_MODES:
-            raise ValueError(f"unsupported render_mode {render_mode!r}; expected None or one of {list(RENDER_MODES)}")
+            raise ValueError(f"unsupported render_mode {render_mode!r}; expected None or one of {list(RENDER_MODES)}"
+                             " (FlockingParallelEnv opens no window: show the rgb_array frames render() returns)")
+        if "num_envs" in overrides:
+            raise TypeError(f"FlockingParallelEnv drives one arena; num_envs={overrides['num_envs']!r} is not an "
+                            "option (FlockingEnv(num_envs=...) steps a batch)")
         self._env = FlockingEnv(num_envs=1, scenario=scenario, seed=seed, device=device, **overrides)
         self.config = self._env.config
         self.possible_agents = self._env.agent_names
@@ -87,10 +97,14 @@ class FlockingParallelEnv(ParallelEnv):
 
     @functools.lru_cache(maxsize=None)
     def observation_space(self, agent: str) -> spaces.Box:
+        """The observation Box of ``agent`` (one of :attr:`possible_agents`, else ``KeyError``)."""
+        self._check_agent(agent)
         return self._observation_space
 
     @functools.lru_cache(maxsize=None)
     def action_space(self, agent: str) -> spaces.Box:
+        """The action Box ``[-F, F]^2`` of ``agent`` (one of :attr:`possible_agents`, else ``KeyError``)."""
+        self._check_agent(agent)
         return self._action_space
 
     @property
@@ -106,6 +120,10 @@ class FlockingParallelEnv(ParallelEnv):
         )
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        """Starts an episode (seeded with ``seed`` as :meth:`FlockingEnv.set_seed` seeds, if given); ``options``
+        are ignored. Returns the observations and infos of every agent."""
+        if options is not None and not isinstance(options, Mapping):
+            raise TypeError(f"reset options must be a dict or None, got {options!r}")
         if seed is not None:
             self._env.set_seed(seed)
         self._td = self._env.reset()
@@ -113,11 +131,18 @@ class FlockingParallelEnv(ParallelEnv):
         return self._per_agent(self._td["agents", "observation"][0]), self._infos(self._td)
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        """One step of every running agent; ``actions`` maps each of :attr:`agents` to its force."""
         if not self.agents:
             raise RuntimeError("step() called without a running episode; call reset()")
+        if not isinstance(actions, Mapping):
+            raise TypeError(f"actions must be a dict {{agent: action}} over {self.agents}, "
+                            f"got {type(actions).__name__} {actions!r}")
         missing = set(self.agents) - set(actions)
         if missing:
             raise ValueError(f"missing actions for agents {sorted(missing)}")
+        unknown = [agent for agent in actions if agent not in self.agents]
+        if unknown:
+            raise ValueError(f"actions for unknown agent(s) {unknown}; the running agents are {self.agents}")
         action = torch.stack([self._agent_action(agent, actions[agent]) for agent in self.agents]).unsqueeze(0)
         td = self._td.clone(False).set(("agents", "action"), action)
         out = self._env.step(td)["next"]
@@ -149,7 +174,17 @@ class FlockingParallelEnv(ParallelEnv):
             raise RuntimeError("call reset() before reading the state")
         return self._td
 
+    def _check_agent(self, agent: Any) -> None:
+        if agent not in self.possible_agents:
+            raise KeyError(f"unknown agent {agent!r}; the agents are {self.possible_agents}")
+
     def _agent_action(self, agent: str, value: Any) -> torch.Tensor:
+        if isinstance(value, torch.Tensor):  # kept a tensor: bfloat16 and device tensors have no numpy twin
+            tensor = value.detach()
+            real = not (tensor.dtype == torch.bool or tensor.is_complex())
+            if tensor.numel() != 2 or not real or tensor.device.type == "meta":
+                raise ValueError(f"action of {agent} must be 2 real numbers (a force), got {value!r}")
+            return tensor.reshape(2).to(self._env.device)
         array = np.asarray(value)
         real = np.issubdtype(array.dtype, np.integer) or np.issubdtype(array.dtype, np.floating)
         if array.size != 2 or not real:
