@@ -8,19 +8,30 @@ A run is any directory below the given paths that holds ``.hydra/config.yaml`` a
 runs are grouped by (scenario, algorithm) and aggregated over seeds: the figures draw the mean over seeds
 and the band between the lowest and the highest seed (it stays inside a bounded metric's range, as a
 t-interval around the mean would not); the table gives mean ± 95% t-interval half-width.
-Runs that are missing tags or still running are used for what they have.
+Runs that are missing tags or still running are used for what they have; one without any scalars (no or
+unreadable event files) is named in a warning.
+
+What it refuses (one line on stderr, non-zero exit, nothing written): a path that does not exist or is not a
+directory, ``--window`` below 1, a negative ``--eval-episodes`` or ``--eval-seed``, an ``--out`` that is a file or
+lies below one, a ``--table`` that is a directory or lies below a file, a failed write (full disk, read-only
+directory: the path and the space needed are named, no partial file is left). A run whose ``.hydra/config.yaml``
+cannot be read or lacks its scenario, algorithm or seed is skipped with a warning naming the file; a run found
+under two of the given paths counts once.
 """
 from __future__ import annotations
 
 import argparse
 import logging
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NoReturn
 
 import numpy as np
 import yaml
+
+from flock_torchrl.files import WriteFailedError, write_figure_atomically, write_text_atomically
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -50,23 +61,134 @@ class Run:
     final: dict[str, float] = field(default_factory=dict)
 
 
+# --------------------------------------------------------------------------- CLI helpers (flock-export's too)
+def positive_int(text: str) -> int:
+    """An argparse ``type``: an integer of at least 1; else an error naming the value.
+
+    Examples:
+        >>> positive_int("3")
+        3
+        >>> positive_int("0")
+        Traceback (most recent call last):
+        ...
+        argparse.ArgumentTypeError: must be an integer >= 1, got '0'
+    """
+    return _int_at_least(text, 1)
+
+
+def non_negative_int(text: str) -> int:
+    """An argparse ``type``: an integer of at least 0; else an error naming the value.
+
+    Examples:
+        >>> non_negative_int("0")
+        0
+        >>> non_negative_int("-5")
+        Traceback (most recent call last):
+        ...
+        argparse.ArgumentTypeError: must be an integer >= 0, got '-5'
+    """
+    return _int_at_least(text, 0)
+
+
+def _int_at_least(text: str, low: int) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = None
+    if value is None or value < low:
+        raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {text!r}")
+    return value
+
+
+def one_line(message: object) -> str:
+    """The first line of a message: what a command prints (the rest of a torch error is a paragraph of advice).
+
+    Examples:
+        >>> one_line("checkpoint 'x' is corrupt: invalid load key\\n\\nmore prose")
+        "checkpoint 'x' is corrupt: invalid load key"
+    """
+    lines = [line.strip() for line in str(message).strip().splitlines()]
+    return lines[0] if lines else type(message).__name__
+
+
+def fail(message: object) -> NoReturn:
+    """The end of a command that cannot go on: ``error: <message>`` on one line of stderr, exit status 2."""
+    print(f"error: {one_line(message)}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def show_warnings() -> None:
+    """Makes the warnings of flock_torchrl (a skipped run, a skipped checkpoint) reach stderr, as
+    ``warning: <message>``, when nothing has configured logging (as under a console script); a no-op otherwise."""
+    logging.basicConfig(level=logging.WARNING, format="warning: %(message)s")
+
+
+# --------------------------------------------------------------------------- runs
+def _run_of(run_dir: Path, config_path: Path) -> Run | None:
+    """The :class:`Run` that ``config_path`` describes; ``None`` for a run that is no training run (no
+    ``algorithm``: e.g. a ``flock-eval`` output) or has no ``tensorboard/``.
+
+    Raises:
+        ValueError: the config cannot be read or parsed, or lacks ``env.scenario``, ``algorithm.name`` or ``seed``.
+    """
+    try:
+        config = yaml.safe_load(config_path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = "" if mark is None else f" at line {mark.line + 1}, column {mark.column + 1}"
+        raise ValueError(f"it is not valid YAML: {getattr(error, 'problem', None) or one_line(error)}{where}") from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise ValueError(f"cannot read it: {getattr(error, 'strerror', None) or error}") from None
+    if not isinstance(config, dict):
+        raise ValueError("it is empty" if config is None else f"it holds a {type(config).__name__}, not a mapping")
+    if not (run_dir / "tensorboard").is_dir() or "algorithm" not in config:
+        return None
+    env, algorithm, seed = config.get("env"), config.get("algorithm"), config.get("seed")
+    if not isinstance(env, dict) or not isinstance(env.get("scenario"), str):
+        raise ValueError(f"its env.scenario is missing or not a name (env: {env!r})")
+    if not isinstance(algorithm, dict) or not isinstance(algorithm.get("name"), str):
+        raise ValueError(f"its algorithm.name is missing or not a name (algorithm: {algorithm!r})")
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise ValueError(f"its seed is missing or not an integer (seed: {seed!r})")
+    return Run(run_dir, env["scenario"], algorithm["name"], seed, config)
+
+
 def find_runs(roots: list[Path]) -> list[Run]:
-    runs = []
+    """The runs below ``roots`` (directories with ``.hydra/config.yaml`` and ``tensorboard/``), each once.
+
+    A run whose config cannot be read, or lacks what the report groups by, is skipped with a warning naming the
+    file: one damaged run does not end the report.
+
+    Examples:
+        >>> find_runs([Path("runs/nowhere")])
+        []
+    """
+    runs: dict[Path, Run] = {}
     for root in roots:
         for config_path in sorted(root.rglob(".hydra/config.yaml")):
             run_dir = config_path.parent.parent
-            config = yaml.safe_load(config_path.read_text())
-            if not (run_dir / "tensorboard").is_dir() or "algorithm" not in config:
+            if run_dir.resolve() in runs:  # found again under another of the given paths
                 continue
-            runs.append(Run(run_dir, config["env"]["scenario"], config["algorithm"]["name"], int(config["seed"]), config))
-    return runs
+            try:
+                run = _run_of(run_dir, config_path)
+            except ValueError as error:
+                logger.warning("skipped the run %s: %s: %s", run_dir, config_path, error)
+                continue
+            if run is not None:
+                runs[run_dir.resolve()] = run
+    return list(runs.values())
 
 
 def load_scalars(run: Run) -> Run:
+    """``run`` with the scalars of its TensorBoard event files, in step order; none (with a warning naming the
+    run) when they are missing or unreadable."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     events = EventAccumulator(str(run.path / "tensorboard"), size_guidance={"scalars": 0})
     events.Reload()
+    if not events.Tags().get("scalars"):
+        logger.warning("%s has no scalars in %s (no or unreadable event files): its curves and table row are "
+                       "empty but for a fresh evaluation", run.path, run.path / "tensorboard")
     for tag in events.Tags().get("scalars", []):
         values = events.Scalars(tag)
         steps = np.array([v.step for v in values], dtype=np.int64)
@@ -190,11 +312,15 @@ def scenario_figure(scenario: str, runs: list[Run], window: int) -> Figure:
 
 
 def plot_scenario(scenario: str, runs: list[Run], out_dir: Path, window: int) -> Path:
-    """Writes :func:`scenario_figure` as ``learning_curves_<scenario>.png`` (and ``.svg``) into ``out_dir``."""
+    """Writes :func:`scenario_figure` as ``learning_curves_<scenario>.png`` (and ``.svg``) into ``out_dir``.
+
+    Raises:
+        WriteFailedError: a figure cannot be written (it names the path); no partial image is left.
+    """
     fig = scenario_figure(scenario, runs, window)
     path = out_dir / f"learning_curves_{scenario}.png"
-    fig.savefig(path, dpi=100)
-    fig.savefig(path.with_suffix(".svg"))
+    write_figure_atomically(fig, path, dpi=100)  # a full disk leaves no empty or partial image
+    write_figure_atomically(fig, path.with_suffix(".svg"))
     return path
 
 
@@ -204,10 +330,11 @@ def evaluate_finals(
     """Evaluates every run's policy and both baselines on the same fresh episodes; returns the baselines.
 
     ``checkpoint`` picks ``last.pt`` or ``best.pt`` (the highest in-training eval return; a run without one
-    uses ``last.pt``). A run without a readable checkpoint (missing, still being written) keeps its last
-    in-training evaluation.
+    uses ``last.pt``). A run without a readable checkpoint (missing, still being written, damaged) or whose env
+    config does not build keeps its last in-training evaluation, with a warning naming it.
     """
     from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
 
     from flock_torchrl.evaluation import baseline_policy, evaluate, load_policy
     from flock_torchrl.trainers.builders import make_env
@@ -216,15 +343,20 @@ def evaluate_finals(
     eval_cfg = OmegaConf.create({"episodes": episodes, "num_envs": episodes, "seed": seed})
     baselines: dict[str, dict[str, dict[str, float]]] = {}
     for run in runs:
-        env_cfg = OmegaConf.create(run.config["env"])
-        probe = make_env(env_cfg, num_envs=1, seed=seed, device="cpu")
+        try:
+            env_cfg = OmegaConf.create(run.config["env"])
+            probe = make_env(env_cfg, num_envs=1, seed=seed, device="cpu")
+        except (ValueError, TypeError, OmegaConfBaseException) as error:  # a config edited by hand, or damaged
+            logger.warning("%s: its env config does not build (%s); using its last in-training evaluation",
+                           run.path, one_line(error))
+            continue
         try:
             path = run.path / "checkpoints" / f"{checkpoint}.pt"
             path = path if path.is_file() else run.path / "checkpoints" / "last.pt"
             policy = load_policy(load_checkpoint(path), probe)
             run.final = evaluate(policy, env_cfg, eval_cfg, "cpu")[0]
         except CheckpointError as error:
-            logger.warning("%s: %s; using its last in-training evaluation", run.path, error)
+            logger.warning("%s: %s; using its last in-training evaluation", run.path, one_line(error))
         if run.scenario not in baselines:
             baselines[run.scenario] = {
                 name: evaluate(baseline_policy(name, probe, seed), env_cfg, eval_cfg, "cpu")[0]
@@ -284,34 +416,63 @@ def _fmt(values: list[float], digits: int = 3) -> tuple[str, float]:
     return f"{mean:.{digits}f} ± {half:.{digits}f}", mean
 
 
+def _check_output(path: Path, option: str, *, directory: bool) -> None:
+    """Refuses, before any work, an output that cannot be written: a file where a directory goes (or the other
+    way round), or a path below a file."""
+    if path.exists() and path.is_dir() != directory:
+        fail(f"{option} {str(path)!r} is a {'file' if directory else 'directory'}, not a "
+             f"{'directory' if directory else 'file'}")
+    for ancestor in path.absolute().parents:
+        if ancestor.exists():
+            if not ancestor.is_dir():
+                fail(f"{option} {str(path)!r} is below {str(ancestor)!r}, which is a file, not a directory")
+            return
+
+
 def main(argv: list[str] | None = None) -> None:
+    """``flock-report``: see the module docstring."""
     parser = argparse.ArgumentParser(prog="flock-report", description=__doc__.split("\n")[0])
     parser.add_argument("paths", nargs="+", type=Path, help="sweep or run directories")
     parser.add_argument("--out", type=Path, default=Path("docs/figures"), help="figure directory")
     parser.add_argument("--table", type=Path, default=None, help="write the Markdown table here")
-    parser.add_argument("--window", type=int, default=10, help="moving-average window (logged points)")
-    parser.add_argument("--eval-episodes", type=int, default=200,
+    parser.add_argument("--window", type=positive_int, default=10,
+                        help="moving-average window, >= 1 (logged points; 1: no smoothing)")
+    parser.add_argument("--eval-episodes", type=non_negative_int, default=200,
                         help="fresh episodes to evaluate each final policy and the baselines on (0: use the "
                              "runs' last in-training evaluation, no baselines)")
-    parser.add_argument("--eval-seed", type=int, default=123)
+    parser.add_argument("--eval-seed", type=non_negative_int, default=123, help="env seed of those episodes, >= 0")
     parser.add_argument("--checkpoint", choices=("last", "best"), default="last",
                         help="which policy of each run to evaluate: the final one or best.pt")
     args = parser.parse_args(argv)
+    show_warnings()
+    for path in args.paths:  # a typo is told, not read as a sweep without runs
+        if not path.is_dir():
+            fail(f"{str(path)!r} {'is not a directory' if path.exists() else 'does not exist'}")
+    _check_output(args.out, "--out", directory=True)
+    if args.table:
+        _check_output(args.table, "--table", directory=False)
     import matplotlib
 
     matplotlib.use("Agg")
     runs = [load_scalars(r) for r in find_runs(args.paths)]
     if not runs:
-        raise SystemExit(f"error: no runs (directories with .hydra/config.yaml and tensorboard/) under {args.paths}")
-    args.out.mkdir(parents=True, exist_ok=True)
-    for scenario in sorted({r.scenario for r in runs}):
-        path = plot_scenario(scenario, [r for r in runs if r.scenario == scenario], args.out, args.window)
-        print(f"wrote {path}")
-    baselines = evaluate_finals(runs, args.eval_episodes, args.eval_seed, args.checkpoint) if args.eval_episodes > 0 else None
-    table = summary_table(runs, baselines)
-    if args.table:
-        args.table.parent.mkdir(parents=True, exist_ok=True)
-        args.table.write_text(table + "\n")
+        fail(f"no runs (directories with .hydra/config.yaml and tensorboard/) under "
+             f"{', '.join(repr(str(p)) for p in args.paths)}")
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:  # a read-only parent, ...
+        fail(f"cannot create --out {str(args.out)!r}: {error.strerror or error}")
+    try:
+        for scenario in sorted({r.scenario for r in runs}):
+            path = plot_scenario(scenario, [r for r in runs if r.scenario == scenario], args.out, args.window)
+            print(f"wrote {path}")
+        baselines = (evaluate_finals(runs, args.eval_episodes, args.eval_seed, args.checkpoint)
+                     if args.eval_episodes > 0 else None)
+        table = summary_table(runs, baselines)
+        if args.table:
+            write_text_atomically(args.table, table + "\n", what="table")
+    except WriteFailedError as error:
+        fail(error)
     print(table)
 
 
