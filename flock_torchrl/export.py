@@ -18,25 +18,57 @@ evaluation seed (``eval.seed``, 123) so that the shipped policy is not chosen on
 Next to the weights goes a readable YAML of the training config. Its header names the episodes trained and, as a
 ``# command:`` line, the ``flock-train`` command that reproduces the training: ``--command``, else the
 ``# command:`` line of the YAML next to the chosen checkpoint (re-exporting a shipped policy keeps it), else none.
+
+What it refuses (one line on stderr, exit status 2, nothing written):
+
+* a destination that is one of the sources, an existing training checkpoint (one that holds the optimizer, noise,
+  RNG or replay state a resume needs), any file in a run directory's ``checkpoints/`` folder (it belongs to
+  ``flock-train``), an existing file that is not a flock_torchrl policy, a directory, a name not ending in ``.pt``,
+  or a ``.pt`` whose ``.yaml`` neighbour exists and is not the training config of an exported policy. Overwriting
+  an earlier exported (slim) policy and its YAML is allowed: that is how a policy is re-shipped.
+* a source path that does not exist, or a ``pretrained:`` name that is not shipped (a typo: nothing is validated
+  until it is fixed); ``--episodes`` below 1, a negative ``--seed``, a ``--command`` that is empty or of several
+  lines.
+
+Among several candidates, a directory that is not a run (no ``checkpoints/best.pt`` or ``last.pt``; with
+``--every-checkpoint``, no ``checkpoints/*.pt``) and a checkpoint that cannot be read or evaluated (corrupt,
+damaged, foreign, incompatible) are skipped with a warning naming them; it is an error only when no candidate is
+left. A failed write (full disk, read-only directory) names the path and, for a full disk, the space needed; the
+temporary file is removed and an earlier policy and its YAML are left as they were.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
+import os
 from pathlib import Path
 
 from omegaconf import OmegaConf
 
+from flock_torchrl.files import WriteFailedError, write_text_atomically
+from flock_torchrl.report import fail, non_negative_int, one_line, positive_int, show_warnings
 from flock_torchrl.trainers.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
 logger = logging.getLogger(__name__)
 KEPT = ("config", "counters", "loss")
+# What a training checkpoint holds beyond a policy: state a resume needs, which an exported policy sets to None.
+TRAINING_STATE = ("optimizers", "noise", "beta", "rng", "replay", "loop")
 SELECTIONS = ("return", "bar")
 COMMAND_PREFIX = "# command: "
+HEADER_PREFIX = "# training config of "
+PRETRAINED_PREFIX = "pretrained:"  # as flock_torchrl.evaluation's; not imported from it, to keep --help quick
+RUN_MARKERS = (".hydra", "tensorboard", "train.log")  # what flock-train puts next to a run's checkpoints/
+
+
+class ExportRefusedError(ValueError):
+    """``flock-export`` refuses its arguments (a destination it must not write, no usable source); one line."""
 
 
 def recorded_command(checkpoint: str | Path) -> str | None:
     """The command of the ``# command:`` line in the YAML next to ``checkpoint``, or ``None`` without one.
+
+    An unreadable YAML, or an empty command line, counts as none: the command is a comment, not the policy.
 
     Examples:
         >>> from flock_torchrl.evaluation import resolve_checkpoint
@@ -46,12 +78,110 @@ def recorded_command(checkpoint: str | Path) -> str | None:
         True
     """
     path = Path(checkpoint).with_suffix(".yaml")
-    if not path.is_file():
-        return None
-    for line in path.read_text().splitlines():
+    try:
+        lines = path.read_text().splitlines() if path.is_file() else []
+    except (OSError, UnicodeDecodeError):
+        lines = []
+    for line in lines:
         if line.startswith(COMMAND_PREFIX):
-            return line[len(COMMAND_PREFIX):].strip()
+            return line[len(COMMAND_PREFIX):].strip() or None
     return None
+
+
+def one_line_command(command: str) -> str:
+    """``command`` if it fits on the YAML's ``# command:`` line (one line, not empty); else :class:`ValueError`.
+
+    Examples:
+        >>> one_line_command("flock-train env=free seed=7")
+        'flock-train env=free seed=7'
+        >>> one_line_command("flock-train\\nseed=1")
+        Traceback (most recent call last):
+        ...
+        ValueError: the command must be one line, got 'flock-train\\nseed=1'
+    """
+    if "\n" in command or "\r" in command:
+        raise ValueError(f"the command must be one line, got {command!r}")
+    if not command.strip():
+        raise ValueError(f"the command must not be empty, got {command!r} (leave --command out for no command line)")
+    return command
+
+
+def _one_line_command_argument(text: str) -> str:
+    try:
+        return one_line_command(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def _in_run_checkpoints_folder(path: Path) -> bool:
+    """Whether ``path`` lies in the ``checkpoints/`` folder of a ``flock-train`` run directory."""
+    folder = path.absolute().parent
+    return folder.name == "checkpoints" and any((folder.parent / marker).exists() for marker in RUN_MARKERS)
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    if a.exists() and b.exists():
+        with contextlib.suppress(OSError):
+            return os.path.samefile(a, b)  # also a hard link or another spelling of the path
+    return a.absolute().resolve() == b.absolute().resolve()
+
+
+def check_destination(destination: str | Path, sources: list[Path]) -> Path:
+    """``destination`` as a :class:`~pathlib.Path` if :func:`export_policy` may write it (and its ``.yaml``).
+
+    Raises:
+        ExportRefusedError: naming the path and why (see the module docstring): nothing may be written over a
+            source, a training checkpoint, a run's ``checkpoints/`` folder or a file that is not an exported
+            policy; the name must end in ``.pt`` and lie below directories, not files.
+
+    Examples:
+        >>> import tempfile
+        >>> with tempfile.TemporaryDirectory() as d:
+        ...     check_destination(Path(d) / "policy.pt", []).name
+        'policy.pt'
+        >>> check_destination("policy.yaml", [])
+        Traceback (most recent call last):
+        ...
+        flock_torchrl.export.ExportRefusedError: destination 'policy.yaml' must end in .pt (its training config is written next to it as .yaml)
+    """
+    destination = Path(destination)
+    where = f"destination {str(destination)!r}"
+    if destination.is_dir():
+        raise ExportRefusedError(f"{where} is a directory; give the file to write, e.g. "
+                                 f"{str(destination / 'policy.pt')!r}")
+    if destination.suffix != ".pt":
+        raise ExportRefusedError(f"{where} must end in .pt (its training config is written next to it as .yaml)")
+    for source in sources:
+        if _same_file(destination, source):
+            raise ExportRefusedError(f"{where} is the source {str(source)!r}; export to another file")
+    if _in_run_checkpoints_folder(destination):
+        raise ExportRefusedError(f"{where} is in the checkpoints/ folder of a run, which belongs to flock-train "
+                                 "(its best.pt / last.pt resume the run); export somewhere else")
+    for ancestor in destination.absolute().parents:
+        if ancestor.exists():
+            if not ancestor.is_dir():
+                raise ExportRefusedError(f"{where} is below {str(ancestor)!r}, which is a file, not a directory")
+            break
+    if destination.exists():
+        try:
+            earlier = load_checkpoint(destination)
+        except CheckpointError as error:
+            raise ExportRefusedError(f"{where} exists and is not a readable flock_torchrl policy ({error}); remove "
+                                     "it first if it is to be replaced") from None
+        if any(earlier.get(key) is not None for key in TRAINING_STATE):
+            raise ExportRefusedError(f"{where} is a training checkpoint (it holds the optimizer and replay state a "
+                                     "resume needs); export to another file")
+    config = destination.with_suffix(".yaml")
+    if config.exists():
+        try:
+            with config.open(encoding="utf-8") as handle:
+                first = handle.readline()
+        except (OSError, UnicodeDecodeError):
+            first = ""
+        if not first.startswith(HEADER_PREFIX):
+            raise ExportRefusedError(f"{where}: {str(config)!r} exists and is not the training config of an exported "
+                                     "policy, and flock-export writes its YAML there; remove it or export elsewhere")
+    return destination
 
 
 def export_policy(source: str | Path, destination: str | Path, command: str | None = None) -> Path:
@@ -59,6 +189,15 @@ def export_policy(source: str | Path, destination: str | Path, command: str | No
 
     The YAML written next to ``destination`` holds the training config under a header: the episodes trained and
     ``# command: <command>`` (default: :func:`recorded_command` of ``source``; no line when neither has one).
+    Both files are written whole or not at all: if the YAML cannot be written, an earlier ``destination`` is put
+    back (it was kept as a hard link, which needs no disk space). Call :func:`check_destination` first: this
+    function writes wherever it is told.
+
+    Raises:
+        CheckpointError: ``source`` is missing, corrupt, damaged or no policy, or ``destination`` cannot be
+            written (the message names it and, for a full disk, the space needed).
+        WriteFailedError: the YAML cannot be written.
+        ValueError: ``command`` is not one line.
 
     Examples:
         >>> import tempfile
@@ -68,36 +207,126 @@ def export_policy(source: str | Path, destination: str | Path, command: str | No
         ...     path.with_suffix(".yaml").read_text().splitlines()[1]
         '# command: flock-train algorithm=per_maddpg env=free seed=1 train.episodes=20000'
     """
-    command = recorded_command(source) if command is None else command
-    if command is not None and "\n" in command:
-        raise ValueError(f"the command must be one line, got {command!r}")
+    destination = Path(destination)
+    command = recorded_command(source) if command is None else one_line_command(command)
     payload = load_checkpoint(source)
+    missing = [key for key in KEPT if key not in payload]
+    if missing:
+        raise CheckpointError(f"checkpoint {str(source)!r} is not a policy checkpoint (it lacks {missing})")
     slim = {key: payload[key] for key in KEPT}
     slim.update(optimizers=None, noise=None, beta=None, rng=None, replay=None)
-    path = save_checkpoint(slim, destination)
-    header = f"# training config of {path.name}; trained for {payload['counters']['episodes']} episodes\n"
+    header = f"{HEADER_PREFIX}{destination.name}; trained for {payload['counters']['episodes']} episodes\n"
     if command is not None:
         header += f"{COMMAND_PREFIX}{command}\n"
-    path.with_suffix(".yaml").write_text(header + OmegaConf.to_yaml(OmegaConf.create(payload["config"])))
+    text = header + OmegaConf.to_yaml(OmegaConf.create(payload["config"]))
+    earlier = _keep_earlier(destination)
+    try:
+        path = save_checkpoint(slim, destination)
+        write_text_atomically(path.with_suffix(".yaml"), text, what="training config")
+    except (CheckpointError, WriteFailedError):
+        _put_back(destination, earlier)
+        raise
+    finally:
+        if earlier is not None:
+            with contextlib.suppress(OSError):
+                earlier.unlink(missing_ok=True)
     return path
 
 
+def _keep_earlier(path: Path) -> Path | None:
+    """A hard link to the file at ``path`` (``None`` without one, or where links are not supported)."""
+    if not path.is_file():
+        return None
+    kept = path.with_name(f".{path.name}.earlier")
+    try:
+        kept.unlink(missing_ok=True)  # left by an export that was killed
+        os.link(path, kept)
+    except OSError:
+        return None
+    return kept
+
+
+def _put_back(path: Path, earlier: Path | None) -> None:
+    """Undoes the weights of a half-done export: the earlier file back at ``path``, or no file when there was none."""
+    with contextlib.suppress(OSError):
+        if earlier is not None:
+            os.replace(earlier, path)
+        elif path.exists():
+            path.unlink()
+
+
 def candidate_checkpoints(source: str | Path, every_checkpoint: bool = False) -> list[Path]:
-    """A checkpoint path as given, or a run directory's ``checkpoints/best.pt`` (else ``last.pt``).
+    """A checkpoint path as given (or a shipped ``pretrained:<name>``), or a run directory's
+    ``checkpoints/best.pt`` (else ``last.pt``).
 
     With ``every_checkpoint``, a run directory gives every ``*.pt`` under its ``checkpoints/`` instead.
+
+    Raises:
+        FileNotFoundError: ``source`` does not exist, or is no shipped policy.
+        NotADirectoryError: ``source`` is a directory but not a run (no checkpoint where one should be).
+
+    Examples:
+        >>> candidate_checkpoints("pretrained:free_maddpg")[0].name
+        'free_maddpg.pt'
+        >>> candidate_checkpoints("runs/nowhere")
+        Traceback (most recent call last):
+        ...
+        FileNotFoundError: source 'runs/nowhere' does not exist
     """
+    if str(source).startswith(PRETRAINED_PREFIX):
+        from flock_torchrl.evaluation import resolve_checkpoint
+
+        try:
+            return [resolve_checkpoint(str(source))]
+        except CheckpointError as error:
+            raise FileNotFoundError(f"source {str(source)!r}: {error}") from None
     source = Path(source)
+    if not source.exists():
+        raise FileNotFoundError(f"source {str(source)!r} does not exist")
     if not source.is_dir():
         return [source]
     folder = source / "checkpoints"
     if every_checkpoint:
-        found = sorted(folder.glob("*.pt"))
+        # Hidden names are temporary files of a write in progress, not checkpoints.
+        found = sorted(p for p in folder.glob("*.pt") if p.is_file() and not p.name.startswith("."))
         if not found:
-            raise FileNotFoundError(f"no checkpoints under {folder}")
+            raise NotADirectoryError(f"{str(source)!r} is not a run directory with checkpoints (no "
+                                     f"{str(folder / '*.pt')!r})")
         return found
-    best = folder / "best.pt"
-    return [best if best.is_file() else folder / "last.pt"]
+    for name in ("best.pt", "last.pt"):
+        if (folder / name).is_file():
+            return [folder / name]
+    raise NotADirectoryError(f"{str(source)!r} is not a run directory with checkpoints (no "
+                             f"{str(folder / 'best.pt')!r} or last.pt)")
+
+
+def gather_candidates(sources: list[str | Path], every_checkpoint: bool = False) -> list[Path]:
+    """Every source's :func:`candidate_checkpoints`, each file once; a directory without checkpoints is skipped
+    with a warning naming it.
+
+    Raises:
+        FileNotFoundError: a source does not exist (a typo: better told before a long validation).
+        ExportRefusedError: no source gives a candidate; the message names each and why.
+
+    Examples:
+        >>> [p.name for p in gather_candidates(["pretrained:free_maddpg", "pretrained:free_maddpg"])]
+        ['free_maddpg.pt']
+    """
+    candidates: list[Path] = []
+    skipped: list[str] = []
+    for source in sources:
+        try:
+            found = candidate_checkpoints(source, every_checkpoint)
+        except NotADirectoryError as error:
+            skipped.append(str(error))
+            continue
+        candidates += [path for path in found if not any(_same_file(path, known) for known in candidates)]
+    if not candidates:
+        raise ExportRefusedError("; ".join(skipped) if len(skipped) == 1 else
+                                 "no source gives a checkpoint: " + "; ".join(skipped))
+    for reason in skipped:
+        logger.warning("skipped: %s", reason)
+    return candidates
 
 
 def select_policy(
@@ -113,19 +342,34 @@ def select_policy(
     (:meth:`QualityBar.shortfall`); and how close it comes to failing one (:meth:`QualityBar.margin`): among
     candidates that meet them all, the one furthest from every threshold. The return only breaks a tie after
     that: candidates trained with different rewards have returns in different units.
+
+    A candidate that cannot be read or evaluated (corrupt, damaged, foreign, not fitting its own env) is skipped
+    with a warning naming it, and has no score.
+
+    Raises:
+        ValueError: ``episodes`` is below 1 or ``select`` is not one of :data:`SELECTIONS`.
+        ExportRefusedError: no candidate could be evaluated; the message names each and why.
     """
     from flock_torchrl.evaluation import evaluate_baseline_for, evaluate_checkpoint
     from flock_torchrl.metrics import QualityBar
 
     if select not in SELECTIONS:
         raise ValueError(f"select must be one of {SELECTIONS}, got {select!r}")
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
     references = {}
     scores = {}
+    failures = []
     for path in candidates:
-        metrics = evaluate_checkpoint(path, episodes, seed)
+        try:
+            metrics = evaluate_checkpoint(path, episodes, seed)
+            env = load_checkpoint(path)["config"]["env"] if select == "bar" else None
+        except CheckpointError as error:
+            logger.warning("skipped %s: %s", path, one_line(error))
+            failures.append(f"{path}: {one_line(error)}")
+            continue
         met, negative_shortfall, margin = 0, 0.0, 0.0
-        if select == "bar":
-            env = load_checkpoint(path)["config"]["env"]
+        if env is not None:
             flock = (env["scenario"], env["n_robots"])
             if flock not in references:
                 references[flock] = evaluate_baseline_for(path, "olfati_saber", episodes, seed)
@@ -134,37 +378,64 @@ def select_policy(
         scores[path] = (met, negative_shortfall, margin, metrics["episode_return"])
         logger.info("%s: %d criteria met, shortfall %.3f, margin %.3f, validation return %.2f", path, met,
                     -negative_shortfall, margin, metrics["episode_return"])
+    if not scores:
+        raise ExportRefusedError(f"none of the {len(candidates)} candidates could be evaluated: " + "; ".join(failures))
     return max(scores, key=scores.get), scores
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("sources", type=Path, nargs="+", help="checkpoints or run directories")
-    parser.add_argument("destination", type=Path)
-    parser.add_argument("--episodes", type=int, default=300, help="validation episodes (several sources only)")
-    parser.add_argument("--seed", type=int, default=2024, help="validation env seed (several sources only)")
+    """``flock-export``: see the module docstring.
+
+    Examples:
+        >>> import tempfile
+        >>> with tempfile.TemporaryDirectory() as d:
+        ...     main(["pretrained:free_maddpg", str(Path(d) / "free.pt")])  # doctest: +ELLIPSIS
+        wrote .../free.pt from .../free_maddpg.pt (... KiB)
+    """
+    parser = argparse.ArgumentParser(
+        prog="flock-export", description=__doc__.split("\n")[0],
+        epilog="The destination may replace an earlier exported policy (re-shipping it), never a source, a "
+               "training checkpoint, a file in a run's checkpoints/ folder or a file that is not a flock_torchrl "
+               "policy. Among several candidates, directories without checkpoints and unreadable checkpoints are "
+               "skipped with a warning.")
+    parser.add_argument("sources", nargs="+",
+                        help="checkpoints, run directories or pretrained:<name> (shipped policies)")
+    parser.add_argument("destination", type=Path,
+                        help="the .pt to write (its config goes next to it as .yaml); not a training checkpoint")
+    parser.add_argument("--episodes", type=positive_int, default=300,
+                        help="validation episodes, >= 1 (several sources only)")
+    parser.add_argument("--seed", type=non_negative_int, default=2024,
+                        help="validation env seed, >= 0 (several sources only)")
     parser.add_argument("--every-checkpoint", action="store_true",
                         help="a run directory offers every checkpoint it kept, not only best.pt")
     parser.add_argument("--select", choices=SELECTIONS, default="return",
                         help="return: highest validation return; bar: most quality-bar criteria met on the "
                              "validation episodes, then the smallest shortfall on the others, then the largest "
                              "margin to the thresholds, then the return")
-    parser.add_argument("--command", default=None,
+    parser.add_argument("--command", default=None, type=_one_line_command_argument,
                         help="the flock-train command that reproduces the training, for the YAML's '# command:' "
                              "line (default: the one in the YAML next to the chosen checkpoint, if any)")
     args = parser.parse_intermixed_args(argv)  # flags may sit between the sources and the destination
-    candidates = [p for source in args.sources for p in candidate_checkpoints(source, args.every_checkpoint)]
+    show_warnings()
+    try:
+        candidates = gather_candidates(args.sources, args.every_checkpoint)
+        destination = check_destination(args.destination, candidates)
+    except (FileNotFoundError, ExportRefusedError) as error:
+        fail(str(error))
     if len(candidates) == 1:
         chosen = candidates[0]
     else:
-        chosen, scores = select_policy(candidates, args.episodes, args.seed, args.select)
+        try:
+            chosen, scores = select_policy(candidates, args.episodes, args.seed, args.select)
+        except ExportRefusedError as error:
+            fail(str(error))
         for path, (met, negative_shortfall, margin, value) in scores.items():
             criteria = f"{met}/4 {-negative_shortfall:7.3f} {margin:7.3f} " if args.select == "bar" else ""
             print(f"{'*' if path == chosen else ' '} {criteria}{value:9.2f}  {path}")
     try:
-        path = export_policy(chosen, args.destination, args.command)
-    except (ValueError, CheckpointError) as error:
-        parser.error(str(error))
+        path = export_policy(chosen, destination, args.command)
+    except (ValueError, CheckpointError, WriteFailedError) as error:
+        fail(str(error))
     print(f"wrote {path} from {chosen} ({path.stat().st_size / 1024:.0f} KiB)")
 
 
