@@ -145,6 +145,8 @@ class FlockingEnv(EnvBase):
             raise TypeError(f"unknown FlockingEnv option(s) {sorted(unknown)}")
         self.config = config.replace(**overrides) if overrides else config.validate()
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        if self.device.type == "meta":
+            raise ValueError("FlockingEnv cannot run on the meta device: its state must hold data (use cpu or cuda)")
         self.num_envs = num_envs
         self.n_robots = self.config.n_robots
         self._check_group_map(group_map)
@@ -263,6 +265,8 @@ class FlockingEnv(EnvBase):
         if seed is not None:
             self._set_seed(seed)  # reset(seed=s) is set_seed(s) followed by reset()
         mask = None if tensordict is None else tensordict.get("_reset", None)
+        if mask is not None and mask.dtype != torch.bool:
+            raise TypeError(f"the '_reset' mask must be a bool tensor of shape [{self.num_envs}, 1], got {mask.dtype}")
         if mask is None:
             idx = torch.arange(self.num_envs, device=self.device)
         else:
@@ -514,7 +518,11 @@ class FlockingEnv(EnvBase):
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restores :meth:`state_dict` into an env of the same batch size and config (raises ``ValueError`` on a
-        shape mismatch, naming the tensor)."""
+        shape mismatch, naming the tensor, and ``KeyError`` naming the entries a state lacks)."""
+        needed = (*_SAVED_TENSORS, "info", "rng")
+        missing = list(needed) if not isinstance(state, Mapping) else [key for key in needed if key not in state]
+        if missing:
+            raise KeyError(f"saved env state lacks {missing}; expected what FlockingEnv.state_dict() returns")
         for name in _SAVED_TENSORS:
             current, saved = getattr(self, name), state[name]
             if saved.shape != current.shape:

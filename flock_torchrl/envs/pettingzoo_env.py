@@ -166,7 +166,9 @@ class FlockingParallelEnv(ParallelEnv):
         return self._env.render(mode=self.render_mode)
 
     def close(self) -> None:
+        """Ends the episode; :meth:`reset` starts a new one."""
         self._td = None
+        self.agents = []
 
     # ------------------------------------------------------------------ helpers
     def _current(self) -> TensorDictBase:

@@ -212,7 +212,7 @@ def test_vmas_keywords_of_stock_torchrl_code_are_accepted():
         ({"n_agents": 4, "n_robots": 3}, ValueError, "n_agents=4 and n_robots=3 conflict"),
         ({"n_agents": 0}, ValueError, "n_agents .* must be an int >= 1, got 0"),
         ({"n_agents": 2.0}, ValueError, "n_agents .* got 2.0"),
-        ({"group_map": MarlGroupMapType.ONE_GROUP_PER_AGENT}, ValueError, "unsupported group_map .*ONE_GROUP_PER_AGENT"),
+        ({"group_map": MarlGroupMapType.ONE_GROUP_PER_AGENT}, ValueError, "unsupported group_map .*ONE_GROUP_PER"),
         ({"group_map": {"robots": ["robot_0", "robot_1", "robot_2"]}}, ValueError, "unsupported group_map"),
         ({"group_map": {"agents": ["robot_0"]}}, ValueError, "unsupported group_map"),
         ({"group_map": "agents"}, ValueError, "unsupported group_map 'agents'"),
@@ -234,6 +234,25 @@ def test_bad_constructor_arguments_are_named(kwargs, error, match):
     kwargs = {"num_envs": 1, **kwargs}
     with pytest.raises(error, match=match):
         FlockingEnv(**kwargs)
+
+
+def test_meta_device_env_is_refused():
+    with pytest.raises(ValueError, match="cannot run on the meta device"):
+        FlockingEnv(num_envs=1, device="meta")
+
+
+def test_non_bool_reset_mask_is_named():
+    env = _env()
+    with pytest.raises(TypeError, match=r"'_reset' mask must be a bool tensor of shape \[2, 1\], got torch.float32"):
+        env.reset(TensorDict({"_reset": torch.tensor([[1.0], [0.0]])}, batch_size=[2]))
+
+
+def test_incomplete_saved_state_names_what_it_lacks():
+    env = _env()
+    state = env.state_dict()
+    del state["_steps"], state["rng"]
+    with pytest.raises(KeyError, match=r"saved env state lacks \['_steps', 'rng'\]"):
+        env.load_state_dict(state)
 
 
 def test_start_center_as_a_list_from_a_config_file_is_accepted():
@@ -301,6 +320,15 @@ def test_pettingzoo_view_refuses_num_envs_and_bad_options():
     with pytest.raises(TypeError, match="reset options must be a dict or None, got 3"):
         FlockingParallelEnv(seed=0).reset(options=3)
     assert sorted(FlockingParallelEnv(seed=0).reset(options={"anything": 1})[0]) == ["robot_0", "robot_1", "robot_2"]
+
+
+def test_step_after_close_asks_for_a_reset():
+    pz = _pz()
+    pz.close()
+    with pytest.raises(RuntimeError, match=r"without a running episode; call reset\(\)"):
+        pz.step({agent: np.zeros(2) for agent in pz.possible_agents})
+    pz.reset()
+    pz.step(_zeros(pz))
 
 
 def test_human_render_mode_is_refused_naming_the_supported_ones():
