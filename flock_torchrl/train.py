@@ -187,7 +187,7 @@ def resumed_config(cfg: DictConfig, overrides: Sequence[str], groups: Collection
     """
     run_dir = Path(cfg.resume)
     payload = load_checkpoint(run_dir / "checkpoints" / "last.pt", map_location="cpu")
-    if payload["replay"] is None and not cfg.train.resume_without_buffer:
+    if payload.get("replay") is None and not cfg.train.resume_without_buffer:
         raise ValueError(
             f"{str(run_dir / 'checkpoints' / 'last.pt')!r} holds no replay buffer (the run used "
             "train.save_buffer=false), so a resume would not continue the run exactly: add "

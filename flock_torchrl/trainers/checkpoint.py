@@ -117,7 +117,8 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     try:
         payload = torch.load(path, map_location=map_location, weights_only=True)
     except (RuntimeError, EOFError, pickle.UnpicklingError, zipfile.BadZipFile, ValueError, OSError) as error:
-        raise CheckpointError(f"checkpoint {str(path)!r} is corrupt or not a torch file: {error}") from None
+        reason = (str(error).strip().splitlines() or [type(error).__name__])[0][:200]  # torch's are paragraphs
+        raise CheckpointError(f"checkpoint {str(path)!r} is corrupt or not a torch file: {reason}") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{str(path)!r} is not a flock_torchrl checkpoint (no '{FORMAT}' format tag)")
     _check_digest(payload, path)

@@ -36,3 +36,35 @@ def test_maddpg_without_a_checkpoint_is_refused(compose_config, tmp_path):
     task = [f"eval.output_dir={tmp_path}"]
     with pytest.raises(ValueError, match="policy=maddpg needs checkpoint=PATH"):
         evaluate_module.run(compose_config(*task), overrides=task)
+
+
+@pytest.mark.parametrize("baseline", ["olfati_saber", "random"])
+def test_a_baseline_with_a_checkpoint_is_refused_naming_both(compose_config, tmp_path, baseline):
+    task = [f"policy={baseline}", "checkpoint=pretrained:static_per_maddpg", f"eval.output_dir={tmp_path}"]
+    with pytest.raises(ValueError) as error:
+        evaluate_module.run(compose_config(*task), overrides=task)
+    message = str(error.value)
+    assert message.startswith(f"policy={baseline} evaluates the {baseline} baseline and takes no checkpoint")
+    assert "checkpoint=pretrained:static_per_maddpg" in message
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_full_disk_leaves_no_empty_figure_or_metrics(compose_config, tmp_path, monkeypatch):
+    from flock_torchrl import files
+    from flock_torchrl.files import WriteFailedError
+
+    monkeypatch.setattr(files, "_open_temporary", lambda tmp: open("/dev/full", "wb"))  # noqa: SIM115
+    task = ["policy=olfati_saber", "env=free", "eval.episodes=2", "eval.num_envs=2", f"eval.output_dir={tmp_path}"]
+    with pytest.raises(WriteFailedError, match=r"cannot write figure '.*trajectory.png': no space left on the device"):
+        evaluate_module.run(compose_config(*task), overrides=task)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.integration
+def test_a_hydra_run_dir_under_a_file_is_one_line(tmp_path):
+    (tmp_path / "file").write_text("")
+    run_dir = tmp_path / "file" / "run"
+    proc = run_cli("flock_torchrl.evaluate", "policy=olfati_saber", "eval.episodes=2", f"hydra.run.dir={run_dir}",
+                   check=False)
+    assert proc.returncode == 2 and proc.stderr.strip().splitlines() == [
+        f"error: cannot create run directory {str(run_dir)!r} (hydra.run.dir): Not a directory"]

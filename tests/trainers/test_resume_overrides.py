@@ -31,8 +31,8 @@ def _compose(*overrides):
 def run_dir(tmp_path):
     """A run dir as a smoke run leaves it: last.pt with its config, .hydra/hydra.yaml with its choices."""
     cfg, choices = _compose(*ORIGINAL)
-    save_checkpoint({"config": OmegaConf.to_container(cfg, resolve=True), "counters": {"episodes": DONE}},
-                    tmp_path / "checkpoints" / "last.pt")
+    save_checkpoint({"config": OmegaConf.to_container(cfg, resolve=True), "counters": {"episodes": DONE},
+                     "replay": {"size": 0}}, tmp_path / "checkpoints" / "last.pt")
     (tmp_path / ".hydra").mkdir()
     OmegaConf.save({"hydra": {"runtime": {"choices": choices}}}, tmp_path / ".hydra" / "hydra.yaml")
     return tmp_path

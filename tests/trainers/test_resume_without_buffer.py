@@ -1,0 +1,55 @@
+"""A last.pt written with train.save_buffer=false resumes only when asked, and says what it does not restore."""
+import pytest
+import torch
+
+from flock_torchrl.trainers.checkpoint import load_checkpoint
+from flock_torchrl.trainers.maddpg_trainer import MADDPGTrainer
+from tests.trainers.conftest import run_cli
+from tests.trainers.test_resume_overrides import _compose, resumed_config
+from tests.trainers.test_resume_state import SHORT
+
+
+@pytest.fixture
+def bufferless_run(compose_config, tmp_path):
+    """A 40-episode run whose last.pt holds no replay buffer."""
+    cfg = compose_config(*SHORT, "train.episodes=40", "train.save_buffer=false")
+    trainer = MADDPGTrainer(cfg, tmp_path)
+    trainer.train()
+    trainer.logger.close()
+    assert load_checkpoint(tmp_path / "checkpoints" / "last.pt")["replay"] is None
+    return tmp_path
+
+
+def _resume(run_dir, *overrides):
+    command = [f"resume={run_dir}", *overrides]
+    cfg, choices = _compose(*command)
+    return resumed_config(cfg, command, choices)
+
+
+def test_a_bufferless_resume_is_refused_naming_the_way_to_ask_for_it(bufferless_run):
+    with pytest.raises(ValueError) as error:
+        _resume(bufferless_run, "train.episodes=80")
+    message = str(error.value)
+    assert message.startswith(f"{str(bufferless_run / 'checkpoints' / 'last.pt')!r} holds no replay buffer")
+    assert "train.resume_without_buffer=true" in message and "\n" not in message
+
+
+def test_asked_for_it_resumes_everything_but_the_buffer(bufferless_run):
+    cfg, payload = _resume(bufferless_run, "train.episodes=80", "train.resume_without_buffer=true")
+    trainer = MADDPGTrainer(cfg, bufferless_run, resume=payload)
+    assert len(trainer.buffer) == 0 and trainer.counters.episodes == 40
+    for name, value in payload["loss"].items():
+        assert torch.equal(trainer.loss.state_dict()[name], value), name
+    trainer.train()
+    trainer.logger.close()
+    assert load_checkpoint(bufferless_run / "checkpoints" / "last.pt")["counters"]["episodes"] == 80
+
+
+@pytest.mark.integration
+def test_the_cli_refusal_is_one_line_and_leaves_the_run_as_it_was(bufferless_run):
+    before = (bufferless_run / "checkpoints" / "last.pt").read_bytes()
+    proc = run_cli("flock_torchrl.train", f"resume={bufferless_run}", "train.episodes=80", check=False)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and lines[-1].startswith("error: ") and "holds no replay buffer" in lines[-1]
+    assert "Traceback" not in proc.stderr
+    assert (bufferless_run / "checkpoints" / "last.pt").read_bytes() == before
