@@ -21,7 +21,7 @@ Next to the weights goes a readable YAML of the training config. Its header name
 
 What it refuses (one line on stderr, exit status 2, nothing written):
 
-* a destination that is one of the sources, an existing training checkpoint (one that holds the optimizer, noise,
+* a destination that is one of the sources, a ``pretrained:<name>`` (give the file's path), an existing training checkpoint (one that holds the optimizer, noise,
   RNG or replay state a resume needs), any file in a run directory's ``checkpoints/`` folder (it belongs to
   ``flock-train``), an existing file that is not a flock_torchrl policy, a directory, a name not ending in ``.pt``,
   or a ``.pt`` whose ``.yaml`` neighbour exists and is not the training config of an exported policy. Overwriting
@@ -144,6 +144,10 @@ def check_destination(destination: str | Path, sources: list[Path]) -> Path:
         ...
         flock_torchrl.export.ExportRefusedError: destination 'policy.yaml' must end in .pt (its training config is written next to it as .yaml)
     """
+    if str(destination).startswith(PRETRAINED_PREFIX):  # a name flock-eval reads, not a path this can write
+        name = str(destination)[len(PRETRAINED_PREFIX):].removesuffix(".pt")
+        raise ExportRefusedError(f"destination {str(destination)!r} is a shipped policy's name, not a file; give its "
+                                 f"path, e.g. {f'flock_torchrl/pretrained/{name}.pt'!r}")
     destination = Path(destination)
     where = f"destination {str(destination)!r}"
     if destination.is_dir():

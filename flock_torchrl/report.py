@@ -117,10 +117,25 @@ def fail(message: object) -> NoReturn:
     raise SystemExit(2)
 
 
+class _LevelPrefix(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        return f"{record.levelname.lower()}: {record.getMessage()}"
+
+
 def show_warnings() -> None:
     """Makes the warnings of flock_torchrl (a skipped run, a skipped checkpoint) reach stderr, as
-    ``warning: <message>``, when nothing has configured logging (as under a console script); a no-op otherwise."""
-    logging.basicConfig(level=logging.WARNING, format="warning: %(message)s")
+    ``warning: <message>``, when nothing has configured logging (as under a console script); a no-op otherwise.
+
+    The handler takes warnings and errors only: a library that logs its own INFO lines and lets them propagate
+    (torchrl) is not echoed a second time.
+    """
+    root = logging.getLogger()
+    if root.handlers:
+        return
+    handler = logging.StreamHandler()
+    handler.setLevel(logging.WARNING)
+    handler.setFormatter(_LevelPrefix())
+    root.addHandler(handler)
 
 
 # --------------------------------------------------------------------------- runs
@@ -430,7 +445,14 @@ def _check_output(path: Path, option: str, *, directory: bool) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """``flock-report``: see the module docstring."""
+    """``flock-report``: see the module docstring. A bad input ends it with one line on stderr and status 2.
+
+    Examples:
+        >>> main(["runs/nowhere"])  # prints "error: 'runs/nowhere' does not exist" on stderr
+        Traceback (most recent call last):
+        ...
+        SystemExit: 2
+    """
     parser = argparse.ArgumentParser(prog="flock-report", description=__doc__.split("\n")[0])
     parser.add_argument("paths", nargs="+", type=Path, help="sweep or run directories")
     parser.add_argument("--out", type=Path, default=Path("docs/figures"), help="figure directory")

@@ -130,6 +130,14 @@ def test_a_destination_not_ending_in_pt_is_refused(tmp_path, capsys, name):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_shipped_policy_name_as_destination_is_one_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    line = _one_line_error(capsys, [str(SHIPPED), "pretrained:free_maddpg.pt"])
+    assert line == ("error: destination 'pretrained:free_maddpg.pt' is a shipped policy's name, not a file; give its "
+                    "path, e.g. 'flock_torchrl/pretrained/free_maddpg.pt'")
+    assert list(tmp_path.iterdir()) == []  # not a file named 'pretrained:free_maddpg.pt'
+
+
 def test_a_directory_as_destination_is_one_line(tmp_path, capsys):
     """As when the destination was forgotten and the last run directory taken for it."""
     run = _training_run(tmp_path)

@@ -111,6 +111,16 @@ def test_a_run_without_event_files_is_named_in_a_warning(tmp_path, capsys, caplo
     assert (tmp_path / "figs" / "learning_curves_free.png").is_file()
 
 
+def test_a_run_whose_env_config_does_not_build_keeps_its_own_evaluation(tmp_path, capsys, caplog):
+    config = yaml.safe_dump({"seed": 0, "env": {"scenario": "free", "n_robots": "three"}, "algorithm": {"name": "maddpg"}})
+    run = _run(tmp_path, "r", config=config)
+    with caplog.at_level(logging.WARNING):
+        main([str(run), "--out", str(tmp_path / "figs"), "--eval-episodes", "2"])
+    assert _warnings(caplog) == [f"{run}: its env config does not build (env.n_robots must be an int >= 1, got "
+                                 "'three'); using its last in-training evaluation"]
+    assert _row(capsys.readouterr().out).startswith("| free | maddpg | 1 |")
+
+
 @pytest.mark.parametrize("position", ["alone", "among others"])
 def test_a_path_that_does_not_exist_is_one_line(tmp_path, capsys, position):
     typo = tmp_path / "swep"
