@@ -118,6 +118,8 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
         payload = torch.load(path, map_location=map_location, weights_only=True)
     except (RuntimeError, EOFError, pickle.UnpicklingError, zipfile.BadZipFile, ValueError, OSError) as error:
         reason = (str(error).strip().splitlines() or [type(error).__name__])[0][:200]  # torch's are paragraphs
+        if "Weights only load failed" in reason:  # torch's advice (weights_only=False) would run the file's code
+            reason = "its index holds what a weights-only load refuses (damaged, or not written by flock_torchrl)"
         raise CheckpointError(f"checkpoint {str(path)!r} is corrupt or not a torch file: {reason}") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{str(path)!r} is not a flock_torchrl checkpoint (no '{FORMAT}' format tag)")
