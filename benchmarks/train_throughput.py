@@ -61,7 +61,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # bare_torch_maddpg, r
 from bare_torch_maddpg import BareConfig, BareMADDPGTrainer  # noqa: E402
 
 from flock_torchrl.hydra_app import compose  # noqa: E402
-from flock_torchrl.trainers.builders import flocking_config, total_update_rounds  # noqa: E402
+from flock_torchrl.build import flocking_config, total_update_rounds  # noqa: E402
 from flock_torchrl.trainers.maddpg_trainer import MADDPGTrainer  # noqa: E402
 from flock_torchrl.trainers.timing import PhaseTimer  # noqa: E402
 

@@ -37,8 +37,8 @@ from flock_torchrl.envs import FlockingEnv
 from flock_torchrl.evaluation import baseline_policy, evaluate, load_policy, resolve_checkpoint
 from flock_torchrl.files import WriteFailedError, write_figure_atomically, write_path_atomically, write_text_atomically
 from flock_torchrl.hydra_app import CONFIG_PATH, ensure_run_dir, explicit_run_dir, setup
-from flock_torchrl.trainers.builders import make_env, set_threads
-from flock_torchrl.trainers.checkpoint import CheckpointError, load_checkpoint
+from flock_torchrl.build import make_env, set_threads
+from flock_torchrl.checkpoint import CheckpointError, load_checkpoint
 
 
 def _override_key(override: str) -> str:

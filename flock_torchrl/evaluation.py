@@ -24,8 +24,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from flock_torchrl.config.validate import SET_MODELS, model_name
 from flock_torchrl.envs import FlockingConfig, FlockingEnv
 from flock_torchrl.metrics import episode_metrics
-from flock_torchrl.trainers.builders import flocking_config, make_env, make_loss
-from flock_torchrl.trainers.checkpoint import CheckpointError, load_checkpoint, migrate
+from flock_torchrl.build import flocking_config, make_env, make_loss
+from flock_torchrl.checkpoint import CheckpointError, load_checkpoint, migrate
 
 __all__ = [
     "PRETRAINED_PREFIX",

@@ -352,8 +352,8 @@ def evaluate_finals(
     from omegaconf.errors import OmegaConfBaseException
 
     from flock_torchrl.evaluation import baseline_policy, evaluate, load_policy
-    from flock_torchrl.trainers.builders import make_env
-    from flock_torchrl.trainers.checkpoint import CheckpointError, load_checkpoint
+    from flock_torchrl.build import make_env
+    from flock_torchrl.checkpoint import CheckpointError, load_checkpoint
 
     eval_cfg = OmegaConf.create({"episodes": episodes, "num_envs": episodes, "seed": seed})
     baselines: dict[str, dict[str, dict[str, float]]] = {}

@@ -37,7 +37,7 @@ from tqdm.auto import tqdm
 from flock_torchrl.config import validate_config
 from flock_torchrl.files import WriteFailedError
 from flock_torchrl.hydra_app import CONFIG_PATH, _run_dir, explicit_run_dir, setup
-from flock_torchrl.trainers.checkpoint import CheckpointError, load_checkpoint
+from flock_torchrl.checkpoint import CheckpointError, load_checkpoint
 from flock_torchrl.trainers.maddpg_trainer import TrainingInterrupted
 from flock_torchrl.trainers.stop import StopRequest
 
@@ -272,6 +272,9 @@ def run(cfg: DictConfig) -> dict[str, float]:
     """
     from flock_torchrl.trainers.maddpg_trainer import MADDPGTrainer
 
+    if cfg.checkpoint:  # flock-eval's key: a user who means "start from these weights" must not be ignored
+        raise ValueError(f"flock-train takes no checkpoint= (got {cfg.checkpoint!r}): it is flock-eval's key; "
+                         "continue a run with resume=RUN_DIR")
     hydra_cfg = HydraConfig.get()
     output_dir = Path(hydra_cfg.runtime.output_dir)
     sweep = hydra_cfg.mode == RunMode.MULTIRUN

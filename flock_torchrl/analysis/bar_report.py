@@ -39,7 +39,7 @@ import torch
 
 from flock_torchrl.evaluation import evaluate_baseline_for, evaluate_checkpoint, resolve_checkpoint
 from flock_torchrl.metrics import QualityBar
-from flock_torchrl.trainers.checkpoint import load_checkpoint
+from flock_torchrl.checkpoint import load_checkpoint
 
 RESULTS = Path("benchmarks") / "results" / "quality_bar.json"  # below the working directory, like flock-report's --out
 SCENARIOS = tuple(QualityBar().min_success)  # the scenarios the bar has thresholds for

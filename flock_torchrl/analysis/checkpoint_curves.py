@@ -27,7 +27,7 @@ import torch
 
 from flock_torchrl.analysis.episodes import split_labels
 from flock_torchrl.evaluation import evaluate_baseline_for, evaluate_checkpoint
-from flock_torchrl.trainers.checkpoint import load_checkpoint
+from flock_torchrl.checkpoint import load_checkpoint
 
 EPISODE_FILE = re.compile(r"episode_(\d+)\.pt$")
 METRICS = ("ccbro", "success", "ccbrr", "connectivity")

@@ -11,8 +11,8 @@ from tensordict.nn import TensorDictModuleBase
 
 from flock_torchrl.envs import FlockingEnv
 from flock_torchrl.evaluation import baseline_policy, load_policy, resolve_checkpoint
-from flock_torchrl.trainers.builders import make_env
-from flock_torchrl.trainers.checkpoint import load_checkpoint
+from flock_torchrl.build import make_env
+from flock_torchrl.checkpoint import load_checkpoint
 
 __all__ = ["split_label", "split_labels", "policies_on_episodes"]
 

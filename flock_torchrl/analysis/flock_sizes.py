@@ -26,7 +26,7 @@ from pathlib import Path
 import torch
 
 from flock_torchrl.evaluation import evaluate_baseline_for, evaluate_checkpoint, resolve_checkpoint
-from flock_torchrl.trainers.checkpoint import load_checkpoint
+from flock_torchrl.checkpoint import load_checkpoint
 
 RESULTS = Path("benchmarks") / "results" / "flock_sizes.json"
 FIGURE = Path("docs") / "figures" / "flock_sizes.png"

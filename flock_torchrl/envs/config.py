@@ -105,7 +105,7 @@ class FlockingConfig:
     (0 / 5 / 5). ``obstacle_order`` is the order of the obstacle blocks in each robot's observation: ``"nearest"``
     (perceived obstacles nearest first, unseen ones last; the training default) or ``"index"`` (obstacle k in
     slot k, the paper's layout, and that of checkpoints of format version 1 whose config lacks the key: they are
-    migrated on load, see :func:`flock_torchrl.trainers.checkpoint.migrate`).
+    migrated on load, see :func:`flock_torchrl.checkpoint.migrate`).
 
     Examples:
         >>> FlockingConfig(scenario="free").num_obstacles

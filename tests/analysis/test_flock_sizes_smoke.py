@@ -9,8 +9,8 @@ from omegaconf import OmegaConf
 from flock_torchrl.analysis import bar_report, flock_sizes
 from flock_torchrl.evaluation import evaluate_baseline_for
 from flock_torchrl.hydra_app import compose
-from flock_torchrl.trainers.builders import make_env, make_loss
-from flock_torchrl.trainers.checkpoint import save_checkpoint
+from flock_torchrl.build import make_env, make_loss
+from flock_torchrl.checkpoint import save_checkpoint
 
 
 def set_checkpoint(path, n_robots: int = 6, scenario: str = "free"):

@@ -8,8 +8,8 @@ import torch
 
 from flock_torchrl.hydra_app import _run_dir
 from flock_torchrl.train import _claim
-from flock_torchrl.trainers import checkpoint
-from flock_torchrl.trainers.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from flock_torchrl import checkpoint
+from flock_torchrl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from tests.trainers.conftest import run_cli
 
 SMOKE = ["experiment=smoke", "train.progress=false"]

@@ -8,13 +8,8 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import PrioritizedSampler, RandomSampler
 
 from flock_torchrl.replay import RankBasedSampler
-from flock_torchrl.trainers.checkpoint import (
-    CheckpointError,
-    load_checkpoint,
-    load_replay_state,
-    replay_state,
-    save_checkpoint,
-)
+from flock_torchrl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from flock_torchrl.trainers.resume_state import load_replay_state, replay_state
 
 CAPACITY, FILLED, BATCH = 64, 40, 8
 SAMPLERS = {

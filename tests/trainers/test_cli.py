@@ -58,7 +58,7 @@ def test_best_checkpoint_meets_the_most_quality_bar_criteria(tmp_path):
     from flock_torchrl.envs import FlockingEnv
     from flock_torchrl.metrics import episode_metrics
     from flock_torchrl.policies import OlfatiSaberController
-    from flock_torchrl.trainers.builders import flocking_config
+    from flock_torchrl.build import flocking_config
 
     run_dir = tmp_path / "run"
     run_cli("flock_torchrl.train", *SMOKE, "env=static", "logger=csv", "train.eval_every=20", f"hydra.run.dir={run_dir}")

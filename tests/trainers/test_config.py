@@ -10,7 +10,7 @@ from omegaconf.errors import ConfigKeyError, ValidationError
 from flock_torchrl.config import validate_config
 from flock_torchrl.envs import FlockingConfig
 from flock_torchrl.hydra_app import CONFIG_PATH
-from flock_torchrl.trainers.builders import flocking_config
+from flock_torchrl.build import flocking_config
 
 
 def options(group: str) -> list[str]:
@@ -153,7 +153,7 @@ def test_a_typo_inside_a_config_file_fails_at_compose_time(tmp_path, path, line,
 
 
 def test_lr_schedule_decays_linearly_to_the_final_fraction(compose_config):
-    from flock_torchrl.trainers.builders import lr_scale, total_update_rounds
+    from flock_torchrl.build import lr_scale, total_update_rounds
 
     cfg = compose_config("algorithm.lr_final_fraction=0.1")
     total = total_update_rounds(cfg)

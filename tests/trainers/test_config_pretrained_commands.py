@@ -22,7 +22,7 @@ from omegaconf import OmegaConf
 
 from flock_torchrl.config.schema import Config
 from flock_torchrl.envs import FlockingConfig
-from flock_torchrl.trainers.checkpoint import migrate
+from flock_torchrl.checkpoint import migrate
 
 PRETRAINED = Path(__file__).resolve().parents[2] / "flock_torchrl" / "pretrained"
 NAMES = sorted(p.stem for p in PRETRAINED.glob("*.pt"))

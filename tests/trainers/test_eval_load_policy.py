@@ -5,7 +5,7 @@ import torch
 
 from flock_torchrl.envs import FlockingEnv
 from flock_torchrl.evaluation import load_policy, resolve_checkpoint
-from flock_torchrl.trainers.checkpoint import VERSION, CheckpointError, load_checkpoint, migrate, save_checkpoint
+from flock_torchrl.checkpoint import VERSION, CheckpointError, load_checkpoint, migrate, save_checkpoint
 
 
 def v1_payload(name: str) -> dict:

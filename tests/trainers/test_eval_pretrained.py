@@ -7,8 +7,8 @@ from omegaconf import OmegaConf
 
 from flock_torchrl.evaluate import eval_env_config, run
 from flock_torchrl.evaluation import evaluate_checkpoint, resolve_checkpoint
-from flock_torchrl.trainers.builders import flocking_config
-from flock_torchrl.trainers.checkpoint import CheckpointError, load_checkpoint
+from flock_torchrl.build import flocking_config
+from flock_torchrl.checkpoint import CheckpointError, load_checkpoint
 
 from .conftest import run_cli
 

@@ -11,8 +11,8 @@ import flock_torchrl.evaluation as evaluation
 import flock_torchrl.files as files
 from flock_torchrl.evaluation import resolve_checkpoint
 from flock_torchrl.export import main
-from flock_torchrl.trainers import checkpoint
-from flock_torchrl.trainers.checkpoint import load_checkpoint, save_checkpoint
+from flock_torchrl import checkpoint
+from flock_torchrl.checkpoint import load_checkpoint, save_checkpoint
 from tests.trainers.conftest import run_cli
 
 SHIPPED = resolve_checkpoint("pretrained:free_maddpg")

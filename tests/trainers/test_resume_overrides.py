@@ -6,7 +6,7 @@ from omegaconf import OmegaConf, open_dict
 
 from flock_torchrl.hydra_app import CONFIG_PATH, setup
 from flock_torchrl.train import resumed_config
-from flock_torchrl.trainers.checkpoint import save_checkpoint
+from flock_torchrl.checkpoint import save_checkpoint
 
 ORIGINAL = ["experiment=smoke", "env=free", "logger=csv"]  # the run being resumed
 DONE = 40  # episodes that run has done

@@ -9,7 +9,7 @@ import time
 import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from flock_torchrl.trainers.checkpoint import load_checkpoint
+from flock_torchrl.checkpoint import load_checkpoint
 from tests.trainers.conftest import REPO, run_cli
 from tests.trainers.test_resume_state import assert_identical, without_config
 

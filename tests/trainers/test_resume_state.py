@@ -6,7 +6,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from flock_torchrl.trainers.checkpoint import load_checkpoint
+from flock_torchrl.checkpoint import load_checkpoint
 from flock_torchrl.trainers.maddpg_trainer import MADDPGTrainer
 
 # A short run: 20 envs finish 20 episodes per batch; checkpoints every 20 episodes, evaluations every 40.
@@ -98,8 +98,8 @@ def test_checkpoint_holds_the_state_the_loop_reads_next(compose_config, tmp_path
     payload = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
     rebuilt = MADDPGTrainer(cfg, tmp_path / "other", resume=payload)
     # the observation acted on next and the env's state and generator come back as they were, without a reset
-    assert (rebuilt._td == trainer._td).all()
+    assert (rebuilt.observation == trainer.observation).all()
     assert torch.equal(rebuilt.env._pos, trainer.env._pos) and torch.equal(rebuilt.env._steps, trainer.env._steps)
     assert torch.equal(rebuilt.env.rng.get_state(), trainer.env.rng.get_state())
-    assert rebuilt._reference == trainer._reference and rebuilt._reference is not None
+    assert rebuilt.best_rule.reference == trainer.best_rule.reference and rebuilt.best_rule.reference is not None
     assert OmegaConf.to_container(rebuilt.cfg) == OmegaConf.to_container(cfg)

@@ -2,7 +2,7 @@
 import pytest
 import torch
 
-from flock_torchrl.trainers.checkpoint import load_checkpoint
+from flock_torchrl.checkpoint import load_checkpoint
 from flock_torchrl.trainers.maddpg_trainer import MADDPGTrainer
 from tests.trainers.conftest import run_cli
 from tests.trainers.test_resume_overrides import _compose, resumed_config

@@ -11,8 +11,8 @@ from flock_torchrl.config import validate_config
 from flock_torchrl.envs import FlockingEnv
 from flock_torchrl.evaluation import load_policy
 from flock_torchrl.modules import DeepSetsActor, TanhBoundedActor
-from flock_torchrl.trainers.builders import make_env, make_loss
-from flock_torchrl.trainers.checkpoint import CheckpointError
+from flock_torchrl.build import make_env, make_loss
+from flock_torchrl.checkpoint import CheckpointError
 from tests.trainers.conftest import run_cli
 
 

@@ -8,7 +8,7 @@ import time
 import pytest
 import torch
 
-from flock_torchrl.trainers.checkpoint import load_checkpoint
+from flock_torchrl.checkpoint import load_checkpoint
 from flock_torchrl.trainers.maddpg_trainer import MADDPGTrainer, TrainingInterrupted
 from tests.trainers.conftest import REPO, run_cli
 from tests.trainers.test_resume_sigkill import tensorboard_scalars

@@ -35,7 +35,7 @@ def flocking_config(env_cfg: DictConfig) -> FlockingConfig:
     """The simulator's config from the ``env`` group (``num_envs`` is the batch size, not a simulator field).
 
     Keys the group lacks (a checkpoint's config older than the key) take ``FlockingConfig``'s defaults; those
-    whose default changed since are filled by :func:`flock_torchrl.trainers.checkpoint.migrate` on load.
+    whose default changed since are filled by :func:`flock_torchrl.checkpoint.migrate` on load.
 
     Examples:
         >>> flocking_config(OmegaConf.create({"scenario": "free", "num_envs": 8})).num_obstacles
