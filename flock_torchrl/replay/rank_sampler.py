@@ -12,22 +12,29 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from torchrl.data.replay_buffers.samplers import PrioritizedSampler, Sampler
 from torchrl.data.replay_buffers.storages import Storage
 
-from flock_torchrl.replay._backend import SLOT_MASK, array_ops
-from flock_torchrl.replay.power_law import PowerLawRanks
-from flock_torchrl.replay.compiled_index import CompiledRankIndex, kernels, make_rank_index
-from flock_torchrl.replay.rank_index import MAX_SLOTS, key_priorities, key_slots, make_keys
+from flock_torchrl.replay import _compiled
+from flock_torchrl.replay._compiled import (
+    MAX_SLOTS,
+    SLOT_MASK,
+    RankIndex,
+    as_tensor,
+    key_priorities,
+    key_slots,
+    make_keys,
+)
+from flock_torchrl.replay.power_law import NORMALIZATIONS, PowerLawRanks
 
 __all__ = ["RankBasedSampler"]
 
 logger = logging.getLogger(__name__)
 
 _REDUCTIONS = ("max", "min", "mean", "median", "sum")
-_NORMALIZATIONS = ("batch", "global")
-_DTYPES = (torch.float32, torch.float64)
+_DTYPES = {torch.float32: np.float32, torch.float64: np.float64}
 _STATE_FILE = "rank_sampler_state.pt"
 _UNRANKED = -1
 _SKIPPED_INDEX = -1  # TorchRL's MaxValueWriter marks rows it did not write with index -1
@@ -47,15 +54,6 @@ def _as_python_float(value: Any, name: str) -> float:
     if math.isnan(result):
         raise ValueError(f"{name} must not be NaN, got {name}={value}")
     return result
-
-
-def _last_occurrences(index: torch.Tensor) -> torch.Tensor:
-    """Positions of the last occurrence of every distinct value of the 1-D ``index``."""
-    count = index.numel()
-    distinct, inverse = torch.unique(index.flip(0), return_inverse=True)
-    position = torch.arange(count, device=index.device)
-    first_flipped = torch.full_like(distinct, count).scatter_reduce_(0, inverse, position, "amin")
-    return count - 1 - first_flipped
 
 
 class RankBasedSampler(Sampler):
@@ -78,8 +76,9 @@ class RankBasedSampler(Sampler):
     :meth:`update_priority` call is ranked at once, so the next sample follows it, as with
     TorchRL's ``PrioritizedSampler``. ``rerank_every=N`` (N > 1) is the lagged mode: updates of
     already ranked slots are folded into the sort order every N calls, which is cheaper and lets a
-    slot keep its old rank for up to N - 1 later calls. Both modes update an incremental index (see
-    :class:`~flock_torchrl.replay.rank_index.RankIndex`) instead of re-sorting all S priorities.
+    slot keep its old rank for up to N - 1 later calls. Both modes update an incremental, compiled index of
+    (priority, slot) keys instead of re-sorting all S priorities; the law (its CDF, inverse and weights) is a
+    :class:`~flock_torchrl.replay.PowerLawRanks`.
 
     :meth:`sample_per_agent` draws N batches (one per agent) from the same ranking in one call;
     :meth:`update_priority` takes their ``[N, K]`` indices and priorities in one call, applied in
@@ -113,9 +112,10 @@ class RankBasedSampler(Sampler):
         dtype (torch.dtype, optional): dtype of the stored priorities, ``torch.float32`` or
             ``torch.float64``. Ranking resolves priorities at float32 precision (ties broken by
             slot, higher slot first). Defaults to ``torch.float32``.
-        device (torch.device or str, optional): where the sampler keeps its tensors. Defaults to
-            ``None``: the device of the storage once known, else the device of the first index
-            written, else CPU.
+        device (torch.device or str, optional): where sampled indices and weights (and :meth:`ranks`,
+            :meth:`probabilities`) are returned. The ranking itself always lives on the CPU (compiled); indices
+            and priorities given to it are copied there. Defaults to ``None``: the device of the storage once
+            known, else the device of the first index written, else CPU.
         exact (bool, optional): deprecated, kept so that configs saved with it still load:
             ``True`` is ``rerank_every=1`` (the default), ``False`` leaves ``rerank_every`` as
             given. Defaults to ``None``.
@@ -154,15 +154,15 @@ class RankBasedSampler(Sampler):
         exact: bool | None = None,
     ) -> None:
         self._max_capacity = self._check_capacity(max_capacity)
-        self._alpha = self._check_alpha(alpha)
+        self._law = PowerLawRanks(_as_python_float(alpha, "alpha"), self._max_capacity)  # owns α and validates it
         self._beta = self._check_beta(beta)
         self._eps = self._check_eps(eps)
         if reduction not in _REDUCTIONS:
             raise ValueError(f"reduction must be one of {_REDUCTIONS}, got reduction={reduction!r}")
         self.reduction = reduction
-        if normalize_by not in _NORMALIZATIONS:
+        if normalize_by not in NORMALIZATIONS:
             raise ValueError(
-                f"normalize_by must be one of {_NORMALIZATIONS}, got normalize_by={normalize_by!r}"
+                f"normalize_by must be one of {NORMALIZATIONS}, got normalize_by={normalize_by!r}"
             )
         self.normalize_by = normalize_by
         self._rerank_every = self._check_rerank_every(rerank_every, exact)
@@ -181,7 +181,6 @@ class RankBasedSampler(Sampler):
         self.dtype = dtype
         self._requested_device = None if device is None else torch.device(device)
         self._device = self._requested_device or torch.device("cpu")
-        self._law = PowerLawRanks(self._alpha, self._max_capacity, self._device)
         self._init_state()
 
     # ------------------------------------------------------------------ validation
@@ -192,13 +191,6 @@ class RankBasedSampler(Sampler):
         if not 0 < max_capacity <= MAX_SLOTS:
             raise ValueError(f"max_capacity must be in [1, {MAX_SLOTS}], got max_capacity={max_capacity}")
         return max_capacity
-
-    @staticmethod
-    def _check_alpha(alpha: float) -> float:
-        alpha = _as_python_float(alpha, "alpha")
-        if not 0.0 <= alpha < math.inf:
-            raise ValueError(f"alpha must be finite and >= 0, got alpha={alpha}")
-        return alpha
 
     @staticmethod
     def _check_beta(beta: float) -> float:
@@ -229,39 +221,25 @@ class RankBasedSampler(Sampler):
 
     # ------------------------------------------------------------------ state
     def _init_state(self) -> None:
+        # All on the CPU: the compiled index and kernels read and write these tensors' NumPy views.
         self._priority: torch.Tensor | None = None  # current |δ| + eps per slot
         self._slot_key: torch.Tensor | None = None  # key at which each slot is ranked, or -1
-        self._index = make_rank_index(self._merge_threshold, self._device)
-        self._ops = array_ops(self._device)  # NumPy views on CPU: cheaper small-array indexing
+        self._index = RankIndex(self._merge_threshold)
         self._max_priority: float | None = None  # largest raw |δ| seen since the last reset
-        self._pending: list[torch.Tensor] = []  # slots updated since the last re-rank
+        self._pending: list[np.ndarray] = []  # slots updated since the last re-rank (lagged mode)
         self._updates_since_rerank = 0
         self._written_end = 0  # one past the largest slot ever written
 
     def _allocate(self) -> None:
         if self._priority is None:
-            self._priority = torch.zeros(self._max_capacity, dtype=self.dtype, device=self._device)
-            self._slot_key = torch.full(
-                (self._max_capacity,), _UNRANKED, dtype=torch.int64, device=self._device
-            )
+            self._priority = torch.zeros(self._max_capacity, dtype=self.dtype)
+            self._slot_key = torch.full((self._max_capacity,), _UNRANKED, dtype=torch.int64)
 
     def _empty(self) -> None:
         self._init_state()
 
-    def _move_to(self, device: torch.device) -> None:
-        self._device = device
-        if self._priority is not None:
-            self._priority = self._priority.to(device)
-            self._slot_key = self._slot_key.to(device)
-        self._pending = [index.to(device) for index in self._pending]
-        keys = self._index.keys()
-        self._index = make_rank_index(self._merge_threshold, device)
-        self._index.rebuild(keys.to(device))
-        self._ops = array_ops(device)
-        self._law.to(device)
-
     def _follow(self, storage: Storage | None = None, index: Any = None) -> None:
-        """Adopts the storage's device (or, before any storage is seen, the first index's)."""
+        """Returns results on the storage's device (or, before any storage is seen, the first index's)."""
         if self._requested_device is not None:
             return
         device = getattr(storage, "device", None) if storage is not None else None
@@ -269,9 +247,7 @@ class RankBasedSampler(Sampler):
             if self._priority is not None or not isinstance(index, torch.Tensor):
                 return
             device = index.device
-        device = torch.device(device)
-        if device != self._device:
-            self._move_to(device)
+        self._device = torch.device(device)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -281,18 +257,17 @@ class RankBasedSampler(Sampler):
 
     @property
     def device(self) -> torch.device:
-        """Where the priorities, the sort order and the sampled indices live."""
+        """Where sampled indices and weights are returned (the ranking is kept on the CPU)."""
         return self._device
 
     @property
     def alpha(self) -> float:
         """The rank exponent α (0 = uniform)."""
-        return self._alpha
+        return self._law.alpha
 
     @alpha.setter
     def alpha(self, value: float) -> None:
-        self._alpha = self._check_alpha(value)
-        self._law.alpha = self._alpha
+        self._law.alpha = _as_python_float(value, "alpha")
 
     @property
     def beta(self) -> float:
@@ -328,7 +303,7 @@ class RankBasedSampler(Sampler):
 
     def __repr__(self) -> str:
         return (
-            f"{type(self).__name__}(max_capacity={self._max_capacity}, alpha={self._alpha}, "
+            f"{type(self).__name__}(max_capacity={self._max_capacity}, alpha={self.alpha}, "
             f"beta={self._beta}, eps={self._eps}, reduction={self.reduction!r}, "
             f"normalize_by={self.normalize_by!r}, rerank_every={self._rerank_every}, "
             f"size={len(self)})"
@@ -396,53 +371,48 @@ class RankBasedSampler(Sampler):
             raise RuntimeError(_EMPTY_STORAGE_ERROR)
         if not len(self._index):
             logger.debug("no ranked slot: ranking the %d stored items at default priority", len(storage))
-            self.mark_update(torch.arange(len(storage), device=self._device))
-        ops, size = self._ops, len(self._index)
-        draws = [self._law.draw(size, batch_size, generator=self._rng) for _ in range(n_batches)]
-        ranks = ops.concat([rank for rank, _ in draws])
-        # Ascending ranks per batch keep the index's binary searches cache-friendly; each batch is
-        # shuffled afterwards. Remembering the base positions speeds up the update that follows.
-        keys = self._index.lookup(size - 1 - ranks, remember=self.exact)
-        slots, weights = [], []
+            self.mark_update(torch.arange(len(storage)))
+        size, law = len(self._index), self._law
+        draws = [law.draw(size, batch_size, generator=self._rng, device=self._device) for _ in range(n_batches)]
+        # Ascending ranks per batch keep the index's searches cache-friendly; each batch is shuffled afterwards.
+        # Remembering the base positions speeds up the update that follows.
+        ranks = np.concatenate([rank for rank, _ in draws]) if n_batches > 1 else draws[0][0]
+        keys = self._index.lookup(size - 1 - ranks, remember=self.exact).reshape(n_batches, batch_size)
+        slots = np.empty((n_batches, batch_size), dtype=np.int64)
+        weights = np.empty((n_batches, batch_size), dtype=_DTYPES[self.dtype])
         for row, (rank, order) in enumerate(draws):
-            row_keys = keys[row * batch_size : (row + 1) * batch_size]
-            slots.append(row_keys[order] & SLOT_MASK)
-            weight = self._law.weights(rank, size, self._beta, self.normalize_by, ranks_sorted=True)
-            weights.append(ops.as_dtype(weight[order], self.dtype))
-        shape = (n_batches, batch_size)
-        return ops.tensor(ops.concat(slots)).reshape(shape), ops.tensor(ops.concat(weights)).reshape(shape)
+            slots[row] = keys[row][order] & SLOT_MASK
+            weights[row] = law.importance_weights(rank, size, self._beta, self.normalize_by)[order]
+        return as_tensor(slots).to(self._device), as_tensor(weights).to(self._device)
 
     def probabilities(self) -> torch.Tensor:
         """``P`` of every slot under the current ranking (0 for unranked slots), float64."""
-        result = torch.zeros(self._max_capacity, dtype=torch.float64, device=self._device)
+        result = torch.zeros(self._max_capacity, dtype=torch.float64)
         size = len(self._index)
         if size:
-            slots = key_slots(self._index.keys()).flip(0)  # rank 1 first
-            result[slots] = self._law.probabilities(size)
-        return result
+            result[self.ranks()] = self._law.probabilities(size)
+        return result.to(self._device)
 
     def ranks(self) -> torch.Tensor:
         """The slots in rank order (rank 1 first) under the current ranking."""
-        return key_slots(self._index.keys()).flip(0)
+        return key_slots(self._index.keys()).flip(0).to(self._device)
 
     # ------------------------------------------------------------------ priorities
     def _flat_index(self, index: Any, storage: Storage | None) -> tuple[torch.Tensor, tuple[int, ...]]:
         """Flat slots in row-major (agent) order, and the shape of the batch of indices."""
         if isinstance(index, tuple):
             index = torch.stack([torch.as_tensor(i) for i in index], -1)
-        index = torch.as_tensor(index, device=self._device)
+        index = torch.as_tensor(index)
         if index.dtype.is_floating_point or index.dtype == torch.bool:
             raise TypeError(f"index must hold integers, got dtype {index.dtype}")
-        index = index.to(torch.int64)
+        index = index.to("cpu", torch.int64)
         shape = getattr(storage, "shape", None) if storage is not None else None
         if index.ndim > 1 and getattr(storage, "ndim", 1) > 1 and shape is not None:
             if index.shape[-1] != len(shape):
                 raise ValueError(
                     f"index of shape {tuple(index.shape)} does not match storage shape {tuple(shape)}"
                 )
-            strides = torch.tensor(
-                [math.prod(shape[d + 1 :]) for d in range(len(shape))], device=self._device
-            )
+            strides = torch.tensor([math.prod(shape[d + 1 :]) for d in range(len(shape))])
             skipped = (index == _SKIPPED_INDEX).any(-1)
             index = torch.where(skipped, _SKIPPED_INDEX, (index * strides).sum(-1))
         # A [N, K] index on a flat storage is N batches (one per agent), applied in row order.
@@ -450,7 +420,7 @@ class RankBasedSampler(Sampler):
 
     def _flat_priority(self, priority: Any, batch_shape: tuple[int, ...]) -> torch.Tensor:
         """One priority per flat index: a scalar, one per index, or ``[*batch_shape, ...]`` reduced."""
-        priority = torch.as_tensor(priority, device=self._device).detach()
+        priority = torch.as_tensor(priority).detach().cpu()
         if priority.dtype == torch.bool or priority.is_complex():
             raise TypeError(f"priority must hold real numbers, got dtype {priority.dtype}")
         count = math.prod(batch_shape)
@@ -470,63 +440,17 @@ class RankBasedSampler(Sampler):
             f"priority of shape {tuple(priority.shape)} does not match {count} indices"
         )
 
-    def _validated(
-        self, index: torch.Tensor, priority: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor, float]:
-        """The valid indices (``-1`` skipped), their ``|priority|`` and its largest value."""
-        if not index.numel():
-            return index, priority, 0.0
-        low, high = torch.aminmax(index)
-        if low.item() == _SKIPPED_INDEX:
-            keep = index != _SKIPPED_INDEX
-            index, priority = index[keep], priority[keep]
-            if not index.numel():
-                return index, priority, 0.0
-            low, high = torch.aminmax(index)
-        low, high = low.item(), high.item()
-        self._check_index_range(low, high)
-        raw = priority.abs()
-        peak = raw.max().item()
-        if not math.isfinite(peak):  # max() propagates NaN: one reduction checks every value
-            bad = priority[~torch.isfinite(priority)][0].item()
-            raise ValueError(f"priority must be finite, got priority={bad}")
-        self._written_end = max(self._written_end, high + 1)
-        return index, raw, peak
-
     def _check_index_range(self, low: int, high: int) -> None:
         if low < 0 or high >= self._max_capacity:
             bad = low if low < 0 else high
             raise ValueError(f"index out of range [0, {self._max_capacity}): got index {bad}")
 
-    def _write(self, index: torch.Tensor, raw: torch.Tensor, peak: float, batches: bool = False) -> None:
-        """Stores ``raw + eps`` (``raw = |priority|``, largest ``peak``); repeated indices keep one of
-        their values (the last on CPU).
-
-        With ``batches`` (rows of agent batches, flattened in agent order) the last value of a
-        repeated index is kept on every device, as consecutive calls would.
-        """
-        self._allocate()
-        if self._max_priority is None or peak > self._max_priority:
-            self._max_priority = float(peak)
-        if batches:
-            last = _last_occurrences(index)
-            index, raw = index[last], raw[last]
-        self._priority[index] = raw.to(self.dtype).add_(self._eps)
-
-    def _rank(self, slots: Any) -> None:
-        """Moves unique ``slots`` (an array of :func:`array_ops`) to the ranks of their priorities."""
-        ops = self._ops
-        priority, slot_key = ops.view(self._priority), ops.view(self._slot_key)
-        new_keys = ops.make_keys(priority[slots], slots)
-        old_keys = slot_key[slots]
-        changed = new_keys != old_keys
-        if not ops.all(changed):
-            new_keys, old_keys, slots = new_keys[changed], old_keys[changed], slots[changed]
-        self._index.replace(old_keys[old_keys != _UNRANKED], new_keys)
-        slot_key[slots] = new_keys
-
-    def _unique_slots(self, index: torch.Tensor) -> Any:
-        return self._ops.unique(self._ops.array(index))
+    def _rekey(self, slots: np.ndarray, only_unranked: bool = False) -> None:
+        """Moves the distinct ``slots`` (``-1`` skipped) to the ranks of their current priorities."""
+        removed, inserted = _compiled.rekey(
+            slots, self._priority.numpy(), self._slot_key.numpy(), _SKIPPED_INDEX, _UNRANKED, only_unranked
+        )
+        self._index.replace(removed, inserted)
 
     def _rerank(self) -> None:
         """Folds every pending update into the sort order."""
@@ -534,13 +458,13 @@ class RankBasedSampler(Sampler):
         self._updates_since_rerank = 0
         if not pending:
             return
-        if sum(index.numel() for index in pending) <= self._merge_threshold:
-            self._rank(self._unique_slots(torch.cat(pending)))
+        if sum(index.size for index in pending) <= self._merge_threshold:
+            self._rekey(np.concatenate(pending))
             return
         # Many updates: one sort of every ranked slot is cheaper than moving them one by one.
         end = self._written_end
         if len(self._index) == end:  # the ranked slots are exactly 0..end-1
-            slots = torch.arange(end, device=self._device)
+            slots = torch.arange(end)
             keys = make_keys(self._priority[:end], slots, out=self._slot_key[:end])
         else:
             slots = (self._slot_key[:end] != _UNRANKED).nonzero().squeeze(-1)
@@ -586,32 +510,10 @@ class RankBasedSampler(Sampler):
         self._follow(storage, index)
         index, batch_shape = self._flat_index(index, storage)
         priority = self._flat_priority(priority, batch_shape)
-        if (immediate or self._rerank_every == 1) and isinstance(self._index, CompiledRankIndex):
-            self._update_compiled(index, priority)
-            return
-        index, raw, peak = self._validated(index, priority)
-        if not index.numel():
-            return
-        # A slot given several times keeps its last value, as consecutive updates would.
-        self._write(index, raw, peak, batches=len(batch_shape) > 1)
-        if immediate or self._rerank_every == 1:
-            self._rank(self._unique_slots(index))
-            return
-        if not self._all_ranked(index):  # a slot entering the buffer is ranked at once in every mode
-            slots = self._unique_slots(index)
-            self._rank(slots[self._ops.view(self._slot_key)[slots] == _UNRANKED])
-        self._pending.append(index)
-        self._updates_since_rerank += 1
-        if self._updates_since_rerank >= self._rerank_every:
-            self._rerank()
-
-    def _update_compiled(self, index: torch.Tensor, priority: torch.Tensor) -> None:
-        """:meth:`_validated`, :meth:`_write` and :meth:`_rank` of an immediate update, as two kernels
-        (CPU with :class:`CompiledRankIndex`): the same checks, priorities and keys."""
         index = index.contiguous().numpy()
         if not index.size:
             return
-        count, low, high, peak, bad = kernels.check_priorities(
+        count, low, high, peak, bad = _compiled.check_priorities(
             index, priority.to(torch.float64).contiguous().numpy(), _SKIPPED_INDEX
         )
         if not count:
@@ -623,17 +525,19 @@ class RankBasedSampler(Sampler):
         self._allocate()
         if self._max_priority is None or peak > self._max_priority:
             self._max_priority = float(peak)
-        removed, inserted = kernels.write_and_rank(
-            index, priority.to(self.dtype).contiguous().numpy(), torch.tensor([self._eps], dtype=self.dtype).numpy(),
-            self._priority.numpy(),
-            self._slot_key.numpy(), _SKIPPED_INDEX, _UNRANKED,
-        )  # fmt: skip
-        self._index.replace(removed, inserted)
-
-    def _all_ranked(self, index: torch.Tensor) -> bool:
-        if len(self._index) == self._written_end:  # every written slot is ranked
-            return True
-        return not bool((self._slot_key[index] == _UNRANKED).any())
+        # In order: a slot given several times keeps its last value, as consecutive updates would.
+        eps = np.array([self._eps], dtype=_DTYPES[self.dtype])
+        value = priority.to(self.dtype).contiguous().numpy()
+        _compiled.write_priorities(index, value, eps, self._priority.numpy(), _SKIPPED_INDEX)
+        if immediate or self._rerank_every == 1:
+            self._rekey(index)
+            return
+        if len(self._index) != self._written_end:  # a slot entering the buffer is ranked at once in every mode
+            self._rekey(index, only_unranked=True)
+        self._pending.append(index[index != _SKIPPED_INDEX])
+        self._updates_since_rerank += 1
+        if self._updates_since_rerank >= self._rerank_every:
+            self._rerank()
 
     def rerank(self) -> None:
         """Folds the pending (lagged) priority updates into the sort order now."""
@@ -653,13 +557,12 @@ class RankBasedSampler(Sampler):
             ranked = torch.empty(0, dtype=torch.float32)
         else:
             slots = (self._slot_key[: self._written_end] != _UNRANKED).nonzero().squeeze(-1)
-            priority = self._priority[slots].cpu()
-            ranked = key_priorities(self._slot_key[slots]).cpu()
-            slots = slots.cpu()
-        pending = torch.cat(self._pending).cpu() if self._pending else torch.empty(0, dtype=torch.int64)
+            priority = self._priority[slots]
+            ranked = key_priorities(self._slot_key[slots])
+        pending = np.concatenate(self._pending) if self._pending else np.empty(0, dtype=np.int64)
         return {
             "max_capacity": int(self._max_capacity),
-            "alpha": float(self._alpha),
+            "alpha": self.alpha,
             "beta": float(self._beta),
             "eps": float(self._eps),
             "max_priority": -1.0 if self._max_priority is None else float(self._max_priority),
@@ -667,7 +570,7 @@ class RankBasedSampler(Sampler):
             "slots": slots,
             "priority": priority,
             "ranked_priority": ranked,
-            "pending": pending,
+            "pending": as_tensor(pending),
         }
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
@@ -683,16 +586,16 @@ class RankBasedSampler(Sampler):
         self._init_state()
         max_priority = float(state_dict["max_priority"])
         self._max_priority = None if max_priority < 0 else max_priority
-        slots = state_dict["slots"].to(self._device, torch.int64)
+        slots = state_dict["slots"].to("cpu", torch.int64)
         if slots.numel():
             self._allocate()
-            self._priority[slots] = state_dict["priority"].to(self._device, self.dtype)
-            keys = make_keys(state_dict["ranked_priority"].to(self._device), slots)
+            self._priority[slots] = state_dict["priority"].to("cpu", self.dtype)
+            keys = make_keys(state_dict["ranked_priority"].to("cpu"), slots)
             self._slot_key[slots] = keys
             self._index.rebuild(keys)
             self._written_end = int(slots.max().item()) + 1
-        pending = state_dict["pending"].to(self._device, torch.int64)
-        self._pending = [pending] if pending.numel() else []
+        pending = state_dict["pending"].to("cpu", torch.int64).numpy().copy()
+        self._pending = [pending] if pending.size else []
         self._updates_since_rerank = int(state_dict["updates_since_rerank"])
         if self._pending and (self.exact or self._updates_since_rerank >= self._rerank_every):
             self._rerank()  # e.g. a lagged sampler's state loaded into an exact one

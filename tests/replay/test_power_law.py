@@ -5,8 +5,7 @@ import pytest
 import torch
 from _replay_stats import chi2_critical, chi2_statistic
 
-import flock_torchrl.replay.power_law as power_law
-from flock_torchrl.replay import PowerLawRanks
+from flock_torchrl.replay import PowerLawRanks, _compiled
 
 
 def _reference_probabilities(alpha: float, size: int) -> torch.Tensor:
@@ -46,16 +45,11 @@ def test_batch_of_1024_draws_rank_one_as_often_as_the_law_says() -> None:
 
 @pytest.mark.parametrize("alpha", [0.0, 0.3, 0.7, 1.0, 1.0 + 1e-13, 1.6, 4.0])
 @pytest.mark.parametrize("size", [1, 3, 4096, 4097, 300_000])
-@pytest.mark.parametrize("closed_form_above", [0, 2**18])
-@pytest.mark.parametrize("compiled", [True, False])
-def test_inverse_is_the_right_binary_search(
-    monkeypatch: pytest.MonkeyPatch, alpha: float, size: int, closed_form_above: int, compiled: bool
-) -> None:
-    """Binary search or closed form (compiled: a walk from it; NumPy: certified): the very same
-    ranks as torch.searchsorted."""
-    if not compiled:
-        monkeypatch.setattr(power_law, "_compiled_tail_invert", None)
-    law = PowerLawRanks(alpha, max_size=300_000, closed_form_above=closed_form_above)
+@pytest.mark.parametrize("exact_head", [2, 4096])
+def test_inverse_is_the_right_binary_search(alpha: float, size: int, exact_head: int) -> None:
+    """Binary search in the head, a walk from the closed form beyond it: the very same ranks as
+    torch.searchsorted, at the edges of the CDF too."""
+    law = PowerLawRanks(alpha, max_size=300_000, exact_head=exact_head)
     cdf = law.cdf(size)
     gen = torch.Generator().manual_seed(1)
     mass = torch.rand(20_000, dtype=torch.float64, generator=gen) * cdf[-1]
@@ -65,15 +59,19 @@ def test_inverse_is_the_right_binary_search(
     assert torch.equal(law.invert(mass, size), expected)
 
 
-def test_closed_form_settles_almost_every_draw() -> None:
-    """The closed form is not a disguised binary search: < 0.1% of deep draws fall back."""
+@pytest.mark.parametrize("alpha", [0.3, 0.7, 1.0])
+def test_closed_form_starts_within_a_rank_of_almost_every_draw(alpha: float) -> None:
+    """The closed form is not a disguised binary search: beyond the head it lands within one rank of the answer
+    for > 99.9% of draws, so the walk on the cached CDF is a step or two."""
     size = 1_000_000
-    law = PowerLawRanks(0.7, max_size=size)
+    law = PowerLawRanks(alpha, max_size=size)
     cdf = law.cdf(size)
-    mass = torch.rand(100_000, dtype=torch.float64, generator=torch.Generator().manual_seed(8))
-    mass = (cdf[4096] + mass * (cdf[-1] - cdf[4096])).numpy()
-    _, settled = law._tail.candidates(cdf.numpy(), mass, size)
-    assert settled.mean() > 0.999
+    constant = law._tail_constant(cdf.numpy())
+    mass = torch.rand(20_000, dtype=torch.float64, generator=torch.Generator().manual_seed(8))
+    mass = cdf[4096] + mass * (cdf[-1] - cdf[4096])
+    exact = torch.searchsorted(cdf, mass, right=True)
+    estimate = torch.tensor([_compiled.tail_estimate(m, alpha, constant) for m in mass.tolist()])
+    assert ((estimate.floor() - exact).abs() <= 1).double().mean() > 0.999
 
 
 def test_rank_frequencies_match_the_law_chi_square() -> None:
@@ -94,9 +92,9 @@ def test_rank_frequencies_match_the_law_chi_square() -> None:
 
 
 def test_deep_rank_frequencies_match_the_law_in_log_bins() -> None:
-    """At S = 1e5 (closed-form inverse forced on) 40 log-spaced rank bins get the law's mass."""
+    """At S = 1e5 (closed-form start from rank 2 on) 40 log-spaced rank bins get the law's mass."""
     size, draws = 100_000, 200 * 1024
-    law = PowerLawRanks(0.7, max_size=size, closed_form_above=0)
+    law = PowerLawRanks(0.7, max_size=size, exact_head=2)
     gen = torch.Generator().manual_seed(3)
     ranks = torch.cat([law.sample(size, 1024, gen) for _ in range(draws // 1024)])
     edges = torch.unique(torch.logspace(0, 5, 41).long().clamp(max=size)) - 1
@@ -117,6 +115,7 @@ def test_alpha_zero_is_uniform() -> None:
     # 1024 stratified uniforms over 64 equal ranks: exactly 16 each per batch.
     assert torch.equal(counts, torch.full((64,), 50 * 16))
     assert torch.equal(law.importance_weights(ranks, 64, beta=1.0), torch.ones(ranks.numel(), dtype=torch.float64))
+    assert torch.equal(law.importance_weights(ranks, 64, 1.0, "global"), torch.ones(ranks.numel(), dtype=torch.float64))
 
 
 @pytest.mark.parametrize("normalize_by", ["batch", "global"])
@@ -131,6 +130,10 @@ def test_importance_weights_equal_the_formula(alpha: float, beta: float, normali
     weights = law.importance_weights(ranks, size, beta, normalize_by)
     torch.testing.assert_close(weights, raw / reference)
     assert weights.max() <= 1.0
+    # NumPy ranks (the sampler's) give the same weights, and the paper's closed form (rank / rank_ref)^(αβ) too.
+    torch.testing.assert_close(torch.from_numpy(law.importance_weights(ranks.numpy(), size, beta, normalize_by)), weights)
+    rank_ref = ranks.max() + 1.0 if normalize_by == "batch" else float(size)
+    torch.testing.assert_close(weights, ((ranks + 1.0).double() / rank_ref) ** (alpha * beta))
 
 
 def test_sampled_batch_is_shuffled() -> None:

@@ -358,6 +358,23 @@ def test_state_dict_round_trip_is_weights_only_loadable(tmp_path: Path, exact: b
     assert torch.equal(fresh.sampler.ranks(), rb.sampler.ranks())
 
 
+@pytest.mark.parametrize("rerank_every", [1, 10])
+def test_state_dict_tensors_are_plain_cpu_tensors_even_when_empty(rerank_every: int) -> None:
+    """Checkpoint code hashes them as bytes: no empty tensor with NumPy's stride 0, nothing shared with the sampler."""
+    for filled in (0, 40):
+        sampler = RankBasedSampler(50, rerank_every=rerank_every)
+        if filled:
+            sampler.update_priority(torch.arange(filled), torch.rand(filled))
+        state = sampler.state_dict()
+        for key, value in state.items():
+            if isinstance(value, torch.Tensor):
+                assert value.device.type == "cpu" and value.is_contiguous(), key
+                value.reshape(-1).view(torch.uint8)  # what a checksum reads
+        if filled:
+            state["priority"].zero_()
+            assert sampler._priority[:filled].min() > 0
+
+
 def test_rb_dumps_loads_with_lazy_memmap_storage(tmp_path: Path) -> None:
     capacity = 400
     rb = _buffer(capacity, storage=LazyMemmapStorage(capacity, scratch_dir=tmp_path / "scratch"))
@@ -437,33 +454,90 @@ def test_follows_a_cuda_storage() -> None:
     assert torch.equal(cpu.ranks(), rb.sampler.ranks().cpu())
 
 
-@pytest.mark.parametrize("exact", [True, False])
-def test_torch_backend_samples_like_the_numpy_one(monkeypatch: pytest.MonkeyPatch, exact: bool) -> None:
-    """The code path CUDA takes (torch ops throughout), run on CPU: the same indices and weights."""
-    import flock_torchrl.replay._backend as backend
-    import flock_torchrl.replay.compiled_index as compiled_index
-    import flock_torchrl.replay.power_law as power_law
-    import flock_torchrl.replay.rank_index as rank_index
-    import flock_torchrl.replay.rank_sampler as rank_sampler
+class _ReferenceSampler:
+    """The sampler's contract written out plainly (a full sort per sample, ``torch.searchsorted``, Python loops):
+    priorities ``|δ| + eps`` (last value of a repeated slot wins, ``-1`` skipped), ranks by (float32 priority,
+    slot) descending, stratified draws through the exact CDF, shuffled, weights ``(S·P(k))^-β`` over the batch
+    maximum. Exact mode only."""
 
-    def run() -> list[tuple[torch.Tensor, torch.Tensor]]:
-        rb = _filled(3000, 2500, torch.rand(2500, generator=torch.Generator().manual_seed(9)),
-                     rerank_every=1 if exact else 3, merge_threshold=700)
-        out = []
-        for step in range(12):
-            torch.manual_seed(step)
-            batch = rb.sample(512)
-            out.append((batch["index"], batch["priority_weight"]))
-            rb.update_priority(batch["index"], torch.rand(512, generator=torch.Generator().manual_seed(step)))
-            rb.extend(_transitions(7, seed=step))
-        out.append((rb.sampler.ranks(), rb.sampler._priority.clone()))
-        return out
+    def __init__(self, capacity: int, alpha: float, beta: float, eps: float, dtype: torch.dtype) -> None:
+        self.alpha, self.beta, self.eps, self.dtype = alpha, beta, eps, dtype
+        self.priority = torch.zeros(capacity, dtype=dtype)
+        self.ranked = torch.zeros(capacity, dtype=torch.bool)
+        self.max_priority = None
 
-    reference = run()
-    for module in (power_law, rank_index, rank_sampler):
-        monkeypatch.setattr(module, "array_ops", backend._TorchOps)
-    monkeypatch.setattr(compiled_index, "kernels", None)  # CUDA has no compiled index either
-    with_torch = run()
-    for (index, weight), (torch_index, torch_weight) in zip(reference, with_torch):
-        assert torch.equal(index, torch_index)
-        torch.testing.assert_close(weight, torch_weight)
+    def update(self, index: torch.Tensor, priority: torch.Tensor | None) -> None:
+        index = index.reshape(-1)
+        if priority is None:  # mark_update
+            priority = torch.full(index.shape, 1.0 if self.max_priority is None else self.max_priority)
+        for slot, value in zip(index.tolist(), priority.reshape(-1).double().abs().tolist()):
+            if slot == -1:
+                continue
+            self.max_priority = value if self.max_priority is None else max(self.max_priority, value)
+            self.priority[slot] = torch.tensor(value, dtype=torch.float64).to(self.dtype) + self.eps
+            self.ranked[slot] = True
+
+    def ranks(self) -> torch.Tensor:
+        slots = self.ranked.nonzero().squeeze(-1).tolist()
+        key = {s: (self.priority[s].float().item(), s) for s in slots}
+        return torch.tensor(sorted(slots, key=lambda s: key[s], reverse=True))
+
+    def sample(self, batch_size: int) -> tuple[torch.Tensor, torch.Tensor]:
+        by_rank = self.ranks()
+        size = by_rank.numel()
+        weight = torch.arange(1, size + 1, dtype=torch.float64) ** -self.alpha
+        cdf = weight.cumsum(0)
+        uniform = torch.rand(batch_size, dtype=torch.float64)
+        order = torch.randperm(batch_size)
+        mass = (uniform + torch.arange(batch_size, dtype=torch.float64)) * (cdf[-1] / batch_size)
+        rank = torch.searchsorted(cdf, mass, right=True).clamp(max=size - 1)[order]
+        raw = (size * weight[rank] / cdf[-1]) ** -self.beta
+        return by_rank[rank], (raw / raw.max()).to(self.dtype)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_sampler_samples_and_ranks_as_the_reference(dtype: torch.dtype) -> None:
+    """The training pattern (per-agent batches, repeated and skipped slots, new transitions, index merges):
+    the same indices, ranks and priorities as :class:`_ReferenceSampler`, and its weights."""
+    capacity, batch = 600, 64
+    storage = LazyTensorStorage(capacity)
+    storage.set(torch.arange(capacity), TensorDict({"x": torch.zeros(capacity)}, [capacity]))
+    sampler = RankBasedSampler(capacity, alpha=0.7, beta=0.5, dtype=dtype, merge_threshold=100)
+    reference = _ReferenceSampler(capacity, alpha=0.7, beta=0.5, eps=1e-6, dtype=dtype)
+    gen = torch.Generator().manual_seed(3)
+    initial = torch.rand(400, generator=gen)
+    sampler.mark_update(torch.arange(400))
+    reference.update(torch.arange(400), None)
+    sampler.update_priority(torch.arange(400), initial)
+    reference.update(torch.arange(400), initial)
+    for step in range(15):
+        torch.manual_seed(step)
+        index, info = sampler.sample_per_agent(storage, batch, 3)
+        torch.manual_seed(step)
+        expected = [reference.sample(batch) for _ in range(3)]
+        assert torch.equal(index, torch.stack([slots for slots, _ in expected])), step
+        torch.testing.assert_close(info["priority_weight"], torch.stack([weight for _, weight in expected]))
+        priority = torch.rand(3, batch, generator=gen) - 0.5
+        index = index.clone()
+        index[0, :4] = index[1, :4]  # repeated slots: the last row's value wins
+        index[2, -3:] = -1  # rows a MaxValueWriter did not write
+        sampler.update_priority(index, priority)
+        reference.update(index, priority)
+        sampler.mark_update(torch.arange(400 + step, 401 + step))  # a new transition
+        reference.update(torch.arange(400 + step, 401 + step), None)
+        assert torch.equal(sampler.ranks(), reference.ranks()), step
+    assert torch.equal(sampler._priority, reference.priority)
+    assert sampler.default_priority == reference.max_priority
+
+
+def test_sampler_errors_name_the_bad_value_and_keep_the_state() -> None:
+    sampler = RankBasedSampler(100)
+    sampler.update_priority(torch.arange(10), torch.rand(10))
+    before = sampler.state_dict()
+    with pytest.raises(ValueError, match=r"index out of range \[0, 100\): got index 100"):
+        sampler.update_priority(torch.tensor([3, 100]), torch.tensor([1.0, 2.0]))
+    with pytest.raises(ValueError, match="priority must be finite, got priority=nan"):
+        sampler.update_priority(torch.tensor([3, 4]), torch.tensor([1.0, float("nan")]))
+    after = sampler.state_dict()
+    for key, value in before.items():
+        assert torch.equal(value, after[key]) if isinstance(value, torch.Tensor) else value == after[key]
