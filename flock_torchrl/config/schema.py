@@ -12,6 +12,8 @@ values are choices (a replay, a network, an experiment's budget) and live in ``c
 from __future__ import annotations
 
 import dataclasses
+import importlib
+import inspect
 import types
 import typing
 from dataclasses import dataclass, field
@@ -22,6 +24,7 @@ from omegaconf import MISSING
 
 from flock_torchrl.config.maddpg import MADDPGConfig
 from flock_torchrl.envs.config import FlockingConfig
+from flock_torchrl.replay import RankBasedSampler
 
 NUM_ENVS = 100  # (ours) arenas stepped together: with algorithm.update_every=100, one update round per env step
 
@@ -94,6 +97,39 @@ class ModelSchema:
     set_encoder: Optional[SetEncoderSchema] = None
 
 
+def derive_target_schema(target: type, name: str, arguments: tuple[str, ...]) -> type:
+    """A dataclass node for ``hydra.utils.instantiate(node)``: ``_target_`` (``target``'s import path) and the
+    constructor ``arguments`` of ``target``, with the types and defaults of its signature (``MISSING`` where it
+    has none), so that the defaults live in the signature alone.
+
+    Examples:
+        >>> Sampler = derive_target_schema(RankBasedSampler, "Sampler", ("max_capacity", "alpha"))
+        >>> Sampler._target_, Sampler().alpha
+        ('flock_torchrl.replay.RankBasedSampler', 0.7)
+    """
+    parameters = inspect.signature(target.__init__).parameters
+    hints = typing.get_type_hints(target.__init__)
+    path = f"{target.__module__}.{target.__qualname__}"
+    package = f"{target.__module__.rsplit('.', 1)[0]}.{target.__qualname__}"
+    if getattr(importlib.import_module(package.rsplit(".", 1)[0]), target.__qualname__, None) is target:
+        path = package  # the package that exports it, as the configs write it
+    specs = [("_target_", str, field(default=path))]
+    for argument in arguments:
+        default = parameters[argument].default
+        default = MISSING if default is inspect.Parameter.empty else default
+        specs.append((argument, _schema_type(hints[argument]), field(default=default)))
+    return dataclasses.make_dataclass(name, specs)
+
+
+# ``replay/sampler: rank`` (the defaults list of conf/replay/rank.yaml): the keys a rank config sets or may override,
+# with RankBasedSampler's own defaults. dtype and device (torch objects), merge_threshold (derived from the
+# capacity) and the deprecated exact stay the sampler's business.
+RankSamplerSchema = derive_target_schema(
+    RankBasedSampler, "RankSamplerSchema",
+    ("max_capacity", "alpha", "beta", "eps", "reduction", "normalize_by", "rerank_every"),
+)  # fmt: skip
+
+
 @dataclass
 class ReplaySchema:
     name: str = MISSING
@@ -161,5 +197,7 @@ class Config:
 
 
 def register_configs() -> None:
-    """Stores the schema as ``base_config`` (idempotent)."""
-    ConfigStore.instance().store(name="base_config", node=Config)
+    """Stores the schema as ``base_config`` and the rank sampler's node as ``replay/sampler: rank`` (idempotent)."""
+    store = ConfigStore.instance()
+    store.store(name="base_config", node=Config)
+    store.store(group="replay/sampler", name="rank", node=RankSamplerSchema)
