@@ -120,11 +120,10 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
         raise CheckpointError(f"checkpoint {str(path)!r} is corrupt or not a torch file: {reason}") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{str(path)!r} is not a flock_torchrl checkpoint (no '{FORMAT}' format tag)")
-    _check_digest(payload, path)
-    payload = migrate(payload)
-    if payload.get("version") != VERSION:
+    if payload.get("version") not in (1, VERSION):  # before the digest: a newer format is not damage
         raise CheckpointError(f"checkpoint {str(path)!r} has version {payload.get('version')!r}; expected {VERSION}")
-    return payload
+    _check_digest(payload, path)
+    return migrate(payload)
 
 
 def _check_digest(payload: dict[str, Any], path: Path) -> None:

@@ -34,10 +34,10 @@ from tensordict import TensorDictBase
 from flock_torchrl.config import validate_config
 from flock_torchrl.config.schema import EnvSchema
 from flock_torchrl.envs import FlockingEnv
-from flock_torchrl.evaluation import baseline_policy, evaluate, load_policy, resolve_checkpoint
+from flock_torchrl.evaluation import fly_baseline, fly_checkpoint, resolve_checkpoint
 from flock_torchrl.files import WriteFailedError, write_figure_atomically, write_path_atomically, write_text_atomically
 from flock_torchrl.hydra_app import CONFIG_PATH, ensure_run_dir, explicit_run_dir, setup
-from flock_torchrl.build import make_env, set_threads
+from flock_torchrl.build import set_threads
 from flock_torchrl.checkpoint import CheckpointError, load_checkpoint
 
 
@@ -50,35 +50,25 @@ def env_overrides(overrides: Sequence[str]) -> list[str]:
     return [o for o in overrides if _override_key(o) in ("env", "env/reward") or _override_key(o).startswith("env.")]
 
 
-def _scenario_file_keys(option: str) -> list[str]:
-    """The keys that ``conf/env/<option>.yaml`` sets itself (not its defaults list, not the reward preset)."""
-    values = OmegaConf.load(Path(CONFIG_PATH) / "env" / f"{option}.yaml")
-    return [key for key in values if key not in ("defaults", "reward")]
-
-
 def eval_env_config(trained_env: Mapping[str, Any], cfg: DictConfig, overrides: Sequence[str]) -> DictConfig:
     """The env a checkpoint is evaluated in: its training env, with the command line's env overrides on top.
 
     ``cfg`` is the composed config, where each override has its parsed value; ``overrides`` are the command
-    line's overrides (Hydra's ``overrides.task``). ``env=<option>`` sets the keys that the option's file sets
-    (its scenario) and keeps ``trained_env``'s reward; ``env/reward=<preset>`` sets the composed reward;
-    ``env.key=value`` sets that key, after the groups. Keys ``trained_env`` lacks take the schema's defaults.
+    line's overrides (Hydra's ``overrides.task``). ``env=<scenario>`` sets the scenario (what ``conf/env/*.yaml``
+    set besides their reward preset) and keeps ``trained_env``'s reward; ``env/reward=<preset>`` sets the
+    composed reward; ``env.key=value`` sets that key, after the groups. Keys ``trained_env`` lacks take the
+    schema's defaults.
 
     Examples:
         >>> eval_env_config(payload["config"]["env"], cfg, ["env=static", "env.n_obstacles=0"])  # doctest: +SKIP
     """
     env = OmegaConf.merge(OmegaConf.structured(EnvSchema), OmegaConf.create(dict(trained_env)))
-    dotted = []
-    for override in overrides:
-        key = _override_key(override)
-        if key == "env":
-            for name in _scenario_file_keys(override.split("=", 1)[1]):
-                env[name] = cfg.env[name]
-        elif key == "env/reward":
-            env.reward = cfg.env.reward
-        elif key.startswith("env."):
-            dotted.append(key)
-    for key in dotted:
+    keys = [_override_key(override) for override in overrides]
+    if "env" in keys:
+        env.scenario = cfg.env.scenario
+    if "env/reward" in keys:
+        env.reward = cfg.env.reward
+    for key in (key for key in keys if key.startswith("env.")):
         OmegaConf.update(env, key[len("env."):], OmegaConf.select(cfg, key), merge=False)
     return env
 
@@ -108,28 +98,22 @@ def run(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dict[str, An
     set_threads(cfg.num_threads)
     overrides = list(HydraConfig.get().overrides.task if overrides is None else overrides)
     out_dir = writable_output_dir(cfg)
-    env_cfg = cfg.env
-    policy_name = cfg.policy
-    payload = None
-    if policy_name != "maddpg" and cfg.checkpoint:
-        raise ValueError(f"policy={policy_name} evaluates the {policy_name} baseline and takes no checkpoint, but "
+    if cfg.policy != "maddpg" and cfg.checkpoint:
+        raise ValueError(f"policy={cfg.policy} evaluates the {cfg.policy} baseline and takes no checkpoint, but "
                          f"checkpoint={cfg.checkpoint} was given: drop checkpoint= to evaluate the baseline, or drop "
-                         f"policy={policy_name} to evaluate the checkpoint")
-    if policy_name == "maddpg":
-        if not cfg.checkpoint:
-            raise ValueError("policy=maddpg needs checkpoint=PATH or checkpoint=pretrained:<name>")
+                         f"policy={cfg.policy} to evaluate the checkpoint")
+    if cfg.policy == "maddpg" and not cfg.checkpoint:
+        raise ValueError("policy=maddpg needs checkpoint=PATH or checkpoint=pretrained:<name>")
+    if cfg.policy == "maddpg":
         payload = load_checkpoint(resolve_checkpoint(cfg.checkpoint), map_location=cfg.device)
-        env_cfg = eval_env_config(payload["config"]["env"], cfg, overrides)
-    probe = make_env(env_cfg, num_envs=1, seed=cfg.eval.seed, device=cfg.device)
-    if payload is not None:
         where = " ".join(env_overrides(overrides)) or "this env"
-        policy = load_policy(payload, probe, name=cfg.checkpoint, where=where)
+        metrics, rollout, env = fly_checkpoint(payload, eval_env_config(payload["config"]["env"], cfg, overrides),
+                                               cfg.eval, cfg.device, name=cfg.checkpoint, where=where)
+        algorithm = payload["config"]["algorithm"]["name"]  # the policy is the actor type; this is what trained it
     else:
-        policy = baseline_policy(policy_name, probe, cfg.eval.seed)
-    metrics, rollout, env = evaluate(policy, env_cfg, cfg.eval, cfg.device)
-    # "policy" is the actor type; a checkpoint's algorithm (maddpg or per_maddpg) is what trained it
-    algorithm = payload["config"]["algorithm"]["name"] if payload is not None else None
-    metrics.update(policy=policy_name, algorithm=algorithm, scenario=env.config.scenario, checkpoint=cfg.checkpoint,
+        metrics, rollout, env = fly_baseline(cfg.policy, cfg.env, cfg.eval, cfg.device)
+        algorithm = None
+    metrics.update(policy=cfg.policy, algorithm=algorithm, scenario=env.config.scenario, checkpoint=cfg.checkpoint,
                    seed=cfg.eval.seed)
     _write_figures(rollout, env, out_dir, cfg.eval.gif)
     write_text_atomically(out_dir / "metrics.json", json.dumps(metrics, indent=2), what="metrics")

@@ -25,7 +25,7 @@ from flock_torchrl.config.validate import SET_MODELS, model_name
 from flock_torchrl.envs import FlockingConfig, FlockingEnv
 from flock_torchrl.metrics import episode_metrics
 from flock_torchrl.build import flocking_config, make_env, make_loss
-from flock_torchrl.checkpoint import CheckpointError, load_checkpoint, migrate
+from flock_torchrl.checkpoint import CheckpointError, load_checkpoint
 
 __all__ = [
     "PRETRAINED_PREFIX",
@@ -105,6 +105,7 @@ def load_policy(
 ) -> TensorDictModuleBase:
     """The deterministic actor of a training checkpoint, checked against ``env``'s observation layout.
 
+    ``payload`` is what :func:`~flock_torchrl.checkpoint.load_checkpoint` returns (migrated to today's format).
     Raises :class:`CheckpointError` naming the difference (see :func:`layout_difference`); ``name`` and ``where``
     name the checkpoint and the env in that message.
 
@@ -115,7 +116,6 @@ def load_policy(
         >>> policy(env.reset())["agents", "action"].shape == (1, env.config.n_robots, 2)
         True
     """
-    payload = migrate(payload)  # a payload read without load_checkpoint may still be of format version 1
     train_cfg = OmegaConf.create(payload["config"])
     set_model = model_name(train_cfg) in SET_MODELS
     difference = layout_difference(flocking_config(train_cfg.env), env.config, where, set_model=set_model)
@@ -188,16 +188,47 @@ def evaluate(
     return metrics, first, env
 
 
+def fly_checkpoint(
+    payload: dict[str, Any], env_cfg: DictConfig, eval_cfg: DictConfig, device: str = "cpu", *,
+    name: str = "checkpoint", where: str = "this env",
+) -> tuple[dict[str, float], TensorDictBase, FlockingEnv]:
+    """:func:`evaluate` of a checkpoint's deterministic policy (:func:`load_policy`) on the episodes of ``env_cfg``
+    and ``eval_cfg``: the route of ``flock-eval`` and of :func:`evaluate_checkpoint`.
+
+    Examples:
+        >>> payload = load_checkpoint(resolve_checkpoint("pretrained:free_per_maddpg"))
+        >>> env_cfg = OmegaConf.create(payload["config"]["env"])
+        >>> eval_cfg = OmegaConf.create({"episodes": 2, "num_envs": 2, "seed": 0})
+        >>> fly_checkpoint(payload, env_cfg, eval_cfg)[0]["episodes"]
+        2
+    """
+    probe = make_env(env_cfg, num_envs=1, seed=eval_cfg.seed, device=device)
+    return evaluate(load_policy(payload, probe, name=name, where=where), env_cfg, eval_cfg, device)
+
+
+def fly_baseline(
+    name: str, env_cfg: DictConfig, eval_cfg: DictConfig, device: str = "cpu"
+) -> tuple[dict[str, float], TensorDictBase, FlockingEnv]:
+    """:func:`evaluate` of the baseline ``name`` (:func:`baseline_policy`, seeded with ``eval_cfg.seed``).
+
+    Examples:
+        >>> cfgs = OmegaConf.create({"scenario": "free"}), OmegaConf.create({"episodes": 2, "num_envs": 2, "seed": 0})
+        >>> fly_baseline("olfati_saber", *cfgs)[0]["episodes"]
+        2
+    """
+    probe = make_env(env_cfg, num_envs=1, seed=eval_cfg.seed, device=device)
+    return evaluate(baseline_policy(name, probe, eval_cfg.seed), env_cfg, eval_cfg, device)
+
+
 def _checkpoint_episodes(
     path: str | Path, episodes: int, seed: int, device: str, env_overrides: dict[str, Any] | None = None
-) -> tuple[dict[str, Any], DictConfig, DictConfig, FlockingEnv]:
+) -> tuple[dict[str, Any], DictConfig, DictConfig]:
     """The payload of ``path`` and the env / eval configs of ``episodes`` fresh episodes of seed ``seed`` in the
-    env it was trained in (with ``env_overrides`` on top), with a one-env probe of that env (to build a policy
-    against its specs)."""
+    env it was trained in (with ``env_overrides`` on top)."""
     payload = load_checkpoint(resolve_checkpoint(str(path)), map_location=device)
     env_cfg = OmegaConf.merge(OmegaConf.create(payload["config"]["env"]), env_overrides or {})
     eval_cfg = OmegaConf.create({"episodes": episodes, "num_envs": episodes, "seed": seed})
-    return payload, env_cfg, eval_cfg, make_env(env_cfg, num_envs=1, seed=seed, device=device)
+    return payload, env_cfg, eval_cfg
 
 
 def evaluate_checkpoint(
@@ -210,8 +241,8 @@ def evaluate_checkpoint(
         >>> evaluate_checkpoint("pretrained:free_per_maddpg", episodes=2, seed=0)["episodes"]
         2
     """
-    payload, env_cfg, eval_cfg, probe = _checkpoint_episodes(path, episodes, seed, device, env_overrides)
-    return evaluate(load_policy(payload, probe), env_cfg, eval_cfg, device)[0]
+    payload, env_cfg, eval_cfg = _checkpoint_episodes(path, episodes, seed, device, env_overrides)
+    return fly_checkpoint(payload, env_cfg, eval_cfg, device, name=str(path))[0]
 
 
 def evaluate_baseline_for(
@@ -225,5 +256,5 @@ def evaluate_baseline_for(
         >>> evaluate_baseline_for("pretrained:free_per_maddpg", "olfati_saber", episodes=2, seed=0)["episodes"]
         2
     """
-    _, env_cfg, eval_cfg, probe = _checkpoint_episodes(path, episodes, seed, device, env_overrides)
-    return evaluate(baseline_policy(name, probe, seed), env_cfg, eval_cfg, device)[0]
+    _, env_cfg, eval_cfg = _checkpoint_episodes(path, episodes, seed, device, env_overrides)
+    return fly_baseline(name, env_cfg, eval_cfg, device)[0]

@@ -15,7 +15,7 @@ def test_an_unwritable_output_dir_fails_before_evaluating(compose_config, tmp_pa
         raise AssertionError("evaluated although the output directory is not writable")
 
     monkeypatch.setattr(evaluate_module, "load_checkpoint", must_not_run)
-    monkeypatch.setattr(evaluate_module, "evaluate", must_not_run)
+    monkeypatch.setattr(evaluate_module, "fly_checkpoint", must_not_run)
     task = ["checkpoint=pretrained:free_maddpg", f"eval.output_dir={out_dir}"]
     with pytest.raises(ValueError) as info:
         evaluate_module.run(compose_config(*task), overrides=task)

@@ -42,7 +42,8 @@ def test_an_unknown_version_is_refused(tmp_path):
 
 
 def test_a_v1_policy_loads_into_an_index_env_only():
-    payload = v1_payload("static_maddpg")  # load_policy migrates a payload that did not come through load_checkpoint
+    assert v1_payload("static_maddpg")  # stored as version 1; load_checkpoint migrates it (load_policy does not again)
+    payload = load_checkpoint(resolve_checkpoint("pretrained:static_maddpg"))
     assert load_policy(payload, FlockingEnv(num_envs=1, scenario="static", seed=0, obstacle_order="index"))
     with pytest.raises(CheckpointError, match=r"^checkpoint was trained with obstacle_order='index'; this env has "
                                               r"obstacle_order='nearest'.*\(override env.obstacle_order=index\)$"):
