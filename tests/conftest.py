@@ -2,6 +2,10 @@ import os
 
 import pytest
 import torch
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+
+from flock_torchrl.hydra_app import CONFIG_PATH, setup
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
@@ -10,3 +14,17 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 def _deterministic_torch():
     torch.manual_seed(0)
     yield
+
+
+@pytest.fixture
+def compose_config():
+    """Composes the real conf/ with overrides, as the CLI would (without running a job)."""
+    setup()
+
+    def _compose(*overrides: str):
+        GlobalHydra.instance().clear()
+        with initialize_config_dir(config_dir=CONFIG_PATH, version_base="1.3"):
+            return compose(config_name="config", overrides=list(overrides), return_hydra_config=False)
+
+    yield _compose
+    GlobalHydra.instance().clear()

@@ -1,5 +1,4 @@
 """A trainer rebuilt from a checkpoint continues the run exactly: same weights, buffer, sampler, counters, logs."""
-import math
 from pathlib import Path
 
 import pytest
@@ -8,6 +7,7 @@ from omegaconf import OmegaConf
 
 from flock_torchrl.checkpoint import load_checkpoint
 from flock_torchrl.trainers.maddpg_trainer import MADDPGTrainer
+from tests.helpers import assert_identical, csv_rows, without_config
 
 # A short run: 20 envs finish 20 episodes per batch; checkpoints every 20 episodes, evaluations every 40.
 SHORT = ["experiment=smoke", "env=free", "train.episodes=100", "train.checkpoint_every=20", "train.eval_every=40",
@@ -18,32 +18,10 @@ class _Killed(Exception):
     """Stands for a SIGKILL right after a checkpoint."""
 
 
-def assert_identical(a, b, where="payload"):
-    """Every tensor torch.equal, every number equal (NaN == NaN), the same keys all the way down."""
-    if isinstance(a, torch.Tensor):
-        assert isinstance(b, torch.Tensor) and a.dtype == b.dtype and torch.equal(a, b), where
-    elif isinstance(a, dict):
-        assert isinstance(b, dict) and sorted(map(str, a)) == sorted(map(str, b)), (where, set(a) ^ set(b))
-        for key in a:
-            assert_identical(a[key], b[key], f"{where}.{key}")
-    elif isinstance(a, (list, tuple)):
-        assert isinstance(b, (list, tuple)) and len(a) == len(b), where
-        for i, (x, y) in enumerate(zip(a, b)):
-            assert_identical(x, y, f"{where}[{i}]")
-    elif isinstance(a, float) and math.isnan(a):
-        assert isinstance(b, float) and math.isnan(b), where
-    else:
-        assert a == b, (where, a, b)
 
 
-def without_config(payload: dict) -> dict:
-    """The payload less its config (a resumed run records ``resume=``) and the checksum that covers the config."""
-    return {key: value for key, value in payload.items() if key not in ("config", "checksum")}
 
 
-def csv_rows(run_dir: Path) -> dict[str, str]:
-    root = run_dir / "csv" / "scalars"
-    return {str(p.relative_to(root)): p.read_text() for p in sorted(root.rglob("*.csv")) if "perf" not in p.parts}
 
 
 def _train(cfg, run_dir: Path, kill_after_saves: int | None = None, resume: dict | None = None) -> None:

@@ -10,9 +10,8 @@ import torch
 
 from flock_torchrl.checkpoint import load_checkpoint
 from flock_torchrl.trainers.maddpg_trainer import MADDPGTrainer, TrainingInterrupted
-from tests.trainers.conftest import REPO, run_cli
-from tests.trainers.test_resume_sigkill import tensorboard_scalars
-from tests.trainers.test_resume_state import SHORT, assert_identical, csv_rows, without_config
+from tests.helpers import REPO, assert_identical, csv_rows, run_cli, tensorboard_scalars, without_config
+from tests.trainers.test_resume_state import SHORT
 
 
 class _StopAfter:

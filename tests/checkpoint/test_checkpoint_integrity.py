@@ -9,7 +9,7 @@ import torch
 from flock_torchrl import files
 from flock_torchrl.evaluation import resolve_checkpoint
 from flock_torchrl.checkpoint import CHECKSUM_KEY, CheckpointError, load_checkpoint, save_checkpoint
-from tests.trainers.conftest import REPO, run_cli
+from tests.helpers import REPO, run_cli
 
 SHIPPED = sorted(p.stem for p in (REPO / "flock_torchrl" / "pretrained").glob("*.pt"))
 

@@ -13,7 +13,7 @@ from flock_torchrl.evaluation import resolve_checkpoint
 from flock_torchrl.export import main
 from flock_torchrl import checkpoint
 from flock_torchrl.checkpoint import load_checkpoint, save_checkpoint
-from tests.trainers.conftest import run_cli
+from tests.helpers import run_cli
 
 SHIPPED = resolve_checkpoint("pretrained:free_maddpg")
 OTHER = resolve_checkpoint("pretrained:free_per_maddpg")

@@ -9,7 +9,7 @@ import time
 import pytest
 import torch
 
-from tests.trainers.conftest import REPO, run_cli
+from tests.helpers import REPO, run_cli
 
 pytestmark = pytest.mark.integration
 

@@ -13,7 +13,7 @@ from flock_torchrl.evaluation import load_policy
 from flock_torchrl.modules import DeepSetsActor, TanhBoundedActor
 from flock_torchrl.build import make_env, make_loss
 from flock_torchrl.checkpoint import CheckpointError
-from tests.trainers.conftest import run_cli
+from tests.helpers import run_cli
 
 
 @pytest.mark.parametrize("env", ["free", "static", "dynamic"])

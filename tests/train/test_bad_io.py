@@ -10,7 +10,7 @@ from flock_torchrl.hydra_app import _run_dir
 from flock_torchrl.train import _claim
 from flock_torchrl import checkpoint
 from flock_torchrl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from tests.trainers.conftest import run_cli
+from tests.helpers import run_cli
 
 SMOKE = ["experiment=smoke", "train.progress=false"]
 

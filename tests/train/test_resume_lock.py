@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from flock_torchrl.train import RunDirInUseError, hold_run_dir, release_run_dir
-from tests.trainers.conftest import REPO, run_cli
+from tests.helpers import REPO, run_cli
 
 HOLDER = "import sys, time; from flock_torchrl.train import hold_run_dir; hold_run_dir(sys.argv[1]); " \
          "print('held', flush=True); time.sleep(600)"

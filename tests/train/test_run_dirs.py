@@ -12,9 +12,7 @@ import pytest
 from flock_torchrl.hydra_app import _sweep_subdir
 from flock_torchrl.train import existing_run
 from flock_torchrl.checkpoint import load_checkpoint
-from tests.trainers.conftest import REPO, run_cli
-from tests.trainers.test_resume_sigkill import tensorboard_scalars
-from tests.trainers.test_resume_state import assert_identical, without_config
+from tests.helpers import REPO, assert_identical, run_cli, tensorboard_scalars, without_config
 
 SMOKE = ["experiment=smoke", "train.progress=false", "logger=tensorboard"]
 

@@ -10,7 +10,7 @@ from pathlib import Path
 from matplotlib.collections import PolyCollection
 
 from flock_torchrl.report import Run, episodes_to_level, episodes_to_threshold, scenario_figure, seed_band, smooth
-from tests.trainers.conftest import run_cli
+from tests.helpers import run_cli
 
 
 def test_episodes_to_threshold_reads_90_percent_of_the_improvement():

@@ -10,7 +10,7 @@ from flock_torchrl.evaluation import evaluate_checkpoint, resolve_checkpoint
 from flock_torchrl.build import flocking_config
 from flock_torchrl.checkpoint import CheckpointError, load_checkpoint
 
-from .conftest import run_cli
+from tests.helpers import run_cli
 
 SCENARIO = {name: name.split("_", 1)[0] for name in
             ("free_maddpg", "free_per_maddpg", "static_maddpg", "static_per_maddpg", "dynamic_maddpg",

@@ -3,7 +3,7 @@ import pytest
 
 import flock_torchrl.evaluate as evaluate_module
 
-from .conftest import run_cli
+from tests.helpers import run_cli
 
 
 def test_an_unwritable_output_dir_fails_before_evaluating(compose_config, tmp_path, monkeypatch):

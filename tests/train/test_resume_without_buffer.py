@@ -4,8 +4,8 @@ import torch
 
 from flock_torchrl.checkpoint import load_checkpoint
 from flock_torchrl.trainers.maddpg_trainer import MADDPGTrainer
-from tests.trainers.conftest import run_cli
-from tests.trainers.test_resume_overrides import _compose, resumed_config
+from tests.helpers import run_cli
+from tests.train.test_resume_overrides import _compose, resumed_config
 from tests.trainers.test_resume_state import SHORT
 
 

@@ -7,11 +7,9 @@ import sys
 import time
 
 import pytest
-from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from flock_torchrl.checkpoint import load_checkpoint
-from tests.trainers.conftest import REPO, run_cli
-from tests.trainers.test_resume_state import assert_identical, without_config
+from tests.helpers import REPO, assert_identical, run_cli, tensorboard_scalars, without_config
 
 pytestmark = pytest.mark.integration
 
@@ -20,12 +18,6 @@ RUN = ["experiment=smoke", "env=free", "train.episodes=160", "train.checkpoint_e
        "train.figure_every=1000", "train.progress=false", "logger=tensorboard"]
 
 
-def tensorboard_scalars(run_dir):
-    """Every scalar series as TensorBoard (and flock-report) reads it, perf/* (wall-clock timings) left out."""
-    events = EventAccumulator(str(run_dir / "tensorboard"), size_guidance={"scalars": 0})
-    events.Reload()
-    return {tag: [(e.step, e.value) for e in events.Scalars(tag)]
-            for tag in events.Tags()["scalars"] if not tag.startswith("perf/")}
 
 
 def _killed_run(run_dir, seed):

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from .conftest import REPO, run_cli
+from tests.helpers import REPO, run_cli
 
 ENTRY_POINTS = {"flock_torchrl.train", "flock_torchrl.evaluate", "flock_torchrl.report", "flock_torchrl.export"}
 PACKAGE = REPO / "flock_torchrl"

@@ -9,7 +9,7 @@ from torch.utils.tensorboard import SummaryWriter
 
 import flock_torchrl.files as files
 from flock_torchrl.report import main
-from tests.trainers.conftest import run_cli
+from tests.helpers import run_cli
 
 QUICK = ["--eval-episodes", "0"]  # the runs' own last evaluation: no episodes flown
 

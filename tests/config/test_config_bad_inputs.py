@@ -5,7 +5,7 @@ from hydra.errors import ConfigCompositionException
 
 from flock_torchrl.config import validate_config
 
-from .conftest import run_cli
+from tests.helpers import run_cli
 
 
 def one_line_error(compose_config, *overrides: str) -> str:

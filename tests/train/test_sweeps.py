@@ -2,7 +2,7 @@
 import pytest
 import torch
 
-from tests.trainers.conftest import run_cli
+from tests.helpers import run_cli
 
 pytestmark = pytest.mark.integration
 
