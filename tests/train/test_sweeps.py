@@ -11,10 +11,16 @@ TINY = ["experiment=smoke", "env.num_envs=10", "train.episodes=40", "train.eval_
 
 
 @pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
-def test_sweep_runs_every_combination(tmp_path, launcher):
+def test_sweep_runs_every_combination_and_launched_again_leaves_them_as_they_are(tmp_path, launcher):
     extra = ["hydra.launcher.n_jobs=2"] if launcher == "joblib" else ["hydra.launcher.timeout_min=10"]
-    run_cli("flock_torchrl.train", "-m", *TINY, "algorithm=maddpg,per_maddpg", "seed=0,1",
-            f"hydra/launcher={launcher}", *extra, f"hydra.sweep.dir={tmp_path}")
+    command = ["-m", *TINY, "algorithm=maddpg,per_maddpg", "seed=0,1", f"hydra/launcher={launcher}", *extra,
+               f"hydra.sweep.dir={tmp_path}"]
+    run_cli("flock_torchrl.train", *command)
+    checkpoints = sorted(tmp_path.glob("*/checkpoints/*.pt"))
+    before = {path: path.read_bytes() for path in checkpoints}
+    run_cli("flock_torchrl.train", *command)  # the same sweep again: every run is finished, none is trained again
+    assert sorted(tmp_path.glob("*/checkpoints/*.pt")) == checkpoints
+    assert all(path.read_bytes() == data for path, data in before.items())
     runs = sorted(p.name for p in tmp_path.iterdir() if p.is_dir() and not p.name.startswith("."))
     # <algorithm>_<scenario>_seed<seed>_<hash of the other overrides>, the same hash for every job of the sweep
     prefixes = ["maddpg_static_seed0", "maddpg_static_seed1", "per_maddpg_static_seed0", "per_maddpg_static_seed1"]
