@@ -1,4 +1,4 @@
-# flock-eval and the in-training evaluation.
+# flock-eval: its episodes and outputs. The in-training evaluation reads train.eval_every / eval_episodes / eval_seed.
 episodes: 200         # fresh episodes per evaluation
 seed: 123             # eval env seed, distinct from training seeds
 num_envs: 200         # (ours) episodes run side by side
