@@ -26,15 +26,21 @@ Usage::
     python benchmarks/bench_replay.py --quick --out /tmp/replay.json
     python benchmarks/bench_replay.py --capacities 1000000 --blocks 40
     python benchmarks/bench_replay.py --lag-only --out /tmp/lag.json      # just the lagged mode's lag
+    # before/after a change, in the same run: an older replay package's samplers run as before_rank_*
+    git archive <rev> flock_torchrl/replay | tar -x -C /tmp/old
+    python benchmarks/bench_replay.py --baseline /tmp/old/flock_torchrl/replay --capacities 1e4 1e6 --blocks 10
 """
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import platform
+import shutil
 import statistics
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -63,6 +69,27 @@ SAMPLERS: dict[str, Callable[[int], Sampler]] = {
     "random": lambda capacity: RandomSampler(),
 }
 PRIORITIZED = ("rank_exact", "rank_lagged", REFERENCE)
+BASELINE_PACKAGE = "replay_baseline"
+
+
+def add_baseline(package: Path) -> None:
+    """Adds ``before_rank_exact`` and ``before_rank_lagged``: the samplers of an older copy of ``flock_torchrl/replay``
+    (at ``package``), imported as ``replay_baseline`` (its ``flock_torchrl.replay`` imports renamed, in a temporary
+    copy), so that a change is timed against its predecessor in the same run."""
+    global PRIORITIZED
+    if not (package / "__init__.py").is_file():
+        raise SystemExit(f"--baseline {package}: not a package directory (no __init__.py)")
+    root = Path(tempfile.mkdtemp(prefix="bench_replay_"))
+    copy = root / BASELINE_PACKAGE
+    shutil.copytree(package, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    for module in copy.glob("*.py"):
+        module.write_text(module.read_text().replace("flock_torchrl.replay", BASELINE_PACKAGE))
+    sys.path.insert(0, str(root))
+    old = importlib.import_module(BASELINE_PACKAGE).RankBasedSampler
+    RankBasedSampler.register(old)  # re-ranked and reported like the current sampler
+    SAMPLERS["before_rank_exact"] = lambda capacity: old(capacity, alpha=ALPHA, beta=BETA)
+    SAMPLERS["before_rank_lagged"] = lambda capacity: old(capacity, alpha=ALPHA, beta=BETA, rerank_every=LAGGED)
+    PRIORITIZED = (*PRIORITIZED, "before_rank_exact", "before_rank_lagged")
 
 
 def joint_transitions(n: int, n_agents: int = 3, seed: int = 0) -> TensorDict:
@@ -311,6 +338,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--lag-events", type=int, default=200, help="boosts + demotions for lag_bias")
     parser.add_argument("--lag-only", action="store_true", help="measure only the lagged mode's lag")
     parser.add_argument("--quick", action="store_true", help="a tiny run (CI smoke test)")
+    parser.add_argument("--baseline", type=Path, default=None,
+                        help="an older copy of flock_torchrl/replay, timed in the same run as before_rank_*")
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
     if args.quick:
@@ -322,6 +351,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> dict:
     args = parse_args(argv)
+    if args.baseline is not None:
+        add_baseline(args.baseline)
     torch.set_num_threads(args.threads)
     cpu = args.cpu if args.cpu is not None else max(os.sched_getaffinity(0))
     os.sched_setaffinity(0, {cpu})
@@ -353,6 +384,7 @@ def main(argv: list[str] | None = None) -> dict:
         },
         "settings": {
             "batch": args.batch,
+            "baseline": None if args.baseline is None else str(args.baseline),
             "alpha": ALPHA,
             "beta": BETA,
             "blocks": args.blocks,
