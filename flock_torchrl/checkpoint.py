@@ -67,6 +67,8 @@ def payload_digest(payload: Mapping[str, Any]) -> str:
         >>> a = payload_digest({"w": torch.ones(2), "n": 1})
         >>> a == payload_digest({"n": 1, "w": torch.ones(2)}), a == payload_digest({"w": torch.ones(2), "n": 2})
         (True, False)
+        >>> payload_digest({"w": torch.from_numpy(np.empty(0))}) == payload_digest({"w": torch.zeros(0, dtype=torch.float64)})
+        True
     """
     digest = hashlib.sha256()
     _feed(digest, {key: value for key, value in payload.items() if key != CHECKSUM_KEY})
@@ -77,7 +79,8 @@ def _feed(digest: Any, value: Any) -> None:
     if isinstance(value, torch.Tensor):
         flat = value.detach().to("cpu").contiguous().reshape(-1)
         digest.update(f"T{flat.dtype}{tuple(value.shape)};".encode())
-        digest.update(flat.view(torch.uint8).numpy())
+        if flat.numel():  # an empty tensor has no bytes (and may carry a stride that view() refuses)
+            digest.update(flat.view(torch.uint8).numpy())
     elif isinstance(value, np.ndarray):
         digest.update(f"A{value.dtype}{value.shape};".encode())
         digest.update(np.ascontiguousarray(value).view(np.uint8))
