@@ -10,7 +10,7 @@ from torch import nn
 from torchrl.data import TensorDictReplayBuffer, TensorSpec
 from torchrl.data.replay_buffers.scheduler import LinearScheduler
 
-from flock_torchrl.config.validate import SET_MODELS, check_model, model_name
+from flock_torchrl.config.validate import SET_MODELS, model_name
 from flock_torchrl.envs import FlockingConfig, FlockingEnv
 from flock_torchrl.modules import AnnealedGaussianNoise, make_maddpg_actor, make_maddpg_critic
 from flock_torchrl.modules.set_networks import make_set_actor, make_set_critic
@@ -62,7 +62,6 @@ def make_loss(cfg: DictConfig, env: FlockingEnv) -> MADDPGLoss:
     ``model.name`` picks the networks: ``mlp`` (per-robot MLPs, shared with ``algorithm.parameter_sharing``) or
     ``deepsets`` (one set actor and one pooled critic for every robot, whatever their number).
     """
-    check_model(cfg)
     action_spec = env.full_action_spec["agents", "action"]
     action_spec = action_spec[0] if action_spec.ndim > 2 else action_spec
     n_agents = action_spec.shape[-2]

@@ -24,6 +24,7 @@ from omegaconf import MISSING
 
 from flock_torchrl.config.maddpg import MADDPGConfig
 from flock_torchrl.envs.config import FlockingConfig
+from flock_torchrl.modules.sizes import NetworkSize, SetEncoderSize
 from flock_torchrl.replay import RankBasedSampler
 
 NUM_ENVS = 100  # (ours) arenas stepped together: with algorithm.update_every=100, one update round per env step
@@ -69,20 +70,8 @@ EnvSchema = derive_schema(FlockingConfig, "EnvSchema", extra=(("num_envs", int, 
 AlgorithmSchema = derive_schema(MADDPGConfig, "AlgorithmSchema", extra=(("name", str, field(default=MISSING)),))
 
 
-@dataclass
-class NetworkSchema:
-    depth: int = MISSING
-    num_cells: int = MISSING
-    activation: str = MISSING
-
-
-@dataclass
-class SetEncoderSchema:
-    """The per-element encoders and pooling of ``model=deepsets`` (``conf/model/deepsets.yaml``)."""
-
-    depth: int = MISSING
-    num_cells: int = MISSING
-    pooling: str = MISSING
+NetworkSchema = derive_schema(NetworkSize, "NetworkSchema")  # the defaults: flock_torchrl/modules/sizes.py
+SetEncoderSchema = derive_schema(SetEncoderSize, "SetEncoderSchema")  # model=deepsets's per-element encoders
 
 
 @dataclass
@@ -92,9 +81,9 @@ class ModelSchema:
     are the MLPs, or the heads on top of the pooled sets for ``deepsets``, which also needs ``set_encoder``."""
 
     name: str = "mlp"
-    actor: NetworkSchema = field(default_factory=NetworkSchema)
-    critic: NetworkSchema = field(default_factory=NetworkSchema)
-    set_encoder: Optional[SetEncoderSchema] = None
+    actor: NetworkSchema = field(default_factory=NetworkSchema)  # type: ignore[valid-type]
+    critic: NetworkSchema = field(default_factory=NetworkSchema)  # type: ignore[valid-type]
+    set_encoder: Optional[SetEncoderSchema] = None  # type: ignore[valid-type]
 
 
 def derive_target_schema(target: type, name: str, arguments: tuple[str, ...]) -> type:

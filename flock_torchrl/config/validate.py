@@ -14,13 +14,11 @@ from flock_torchrl.config.maddpg import MADDPGConfig
 from flock_torchrl.envs.config import FlockingConfig
 from flock_torchrl.modules.set_networks import POOLINGS
 
+# Keys whose value names the option file of a config group (conf/<group>/<value>.yaml): their choices are the files.
+GROUP_KEYS = {"algorithm.name": "algorithm", "replay.name": "replay", "logger.backend": "logger", "model.name": "model"}
 CHOICES = {
-    "algorithm.name": ("maddpg", "per_maddpg"),
-    "replay.name": ("uniform", "rank", "proportional"),
-    "logger.backend": ("tensorboard", "csv", "none"),
     "policy": ("maddpg", "olfati_saber", "random"),
     "train.best_by": ("bar", "return"),
-    "model.name": ("mlp", "deepsets"),
 }
 SET_MODELS = ("deepsets",)  # networks over sets: one set of weights for every robot, any number of robots
 POSITIVE_INTS = ("env.num_envs", "replay.capacity", "train.episodes", "train.eval_every", "train.eval_episodes",
@@ -40,7 +38,7 @@ def validate_config(cfg: DictConfig) -> DictConfig:
         >>> validate_config(cfg)  # doctest: +SKIP
         ValueError: config key replay.capacity=100 is smaller than algorithm.batch_size=1024: ...
     """
-    for key, allowed in CHOICES.items():
+    for key, allowed in {**group_choices(), **CHOICES}.items():
         value = OmegaConf.select(cfg, key)
         if value not in allowed:
             raise ValueError(f"config key {key}={value!r} is not one of {list(allowed)}")
@@ -61,6 +59,19 @@ def validate_config(cfg: DictConfig) -> DictConfig:
     check_model(cfg)
     check_device(str(cfg.device))
     return cfg
+
+
+def group_choices() -> dict[str, tuple[str, ...]]:
+    """The allowed values of :data:`GROUP_KEYS`: the option files of each group in the config directory.
+
+    Examples:
+        >>> group_choices()["model.name"]
+        ('deepsets', 'mlp')
+    """
+    from flock_torchrl.hydra_app import config_dir  # hydra_app registers this package's schema: import it late
+
+    root = config_dir()
+    return {key: tuple(sorted(path.stem for path in (root / group).glob("*.yaml"))) for key, group in GROUP_KEYS.items()}
 
 
 def model_name(cfg: DictConfig) -> str:

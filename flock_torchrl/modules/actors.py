@@ -12,6 +12,7 @@ from torchrl.data import Bounded, Composite, TensorSpec
 from torchrl.modules import Actor
 
 from flock_torchrl.modules.mlp import PerAgentMLP
+from flock_torchrl.modules.sizes import NetworkSize
 
 __all__ = ["TanhBoundedActor", "make_maddpg_actor", "bounds_from_spec"]
 
@@ -120,8 +121,8 @@ def make_maddpg_actor(
     observation_dim: int,
     *,
     share_params: bool = False,
-    depth: int = 2,
-    num_cells: int = 64,
+    depth: int = NetworkSize.depth,
+    num_cells: int = NetworkSize.num_cells,
     activation_class: type[nn.Module] = nn.ReLU,
     observation_key: NestedKey = ("agents", "observation"),
     action_key: NestedKey = ("agents", "action"),

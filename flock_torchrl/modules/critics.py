@@ -10,6 +10,7 @@ from tensordict.utils import NestedKey
 from torch import nn
 
 from flock_torchrl.modules.mlp import PerAgentMLP
+from flock_torchrl.modules.sizes import NetworkSize
 
 __all__ = ["CentralizedCritic", "make_maddpg_critic"]
 
@@ -77,8 +78,8 @@ def make_maddpg_critic(
     *,
     share_params: bool = False,
     agent_id: bool | None = None,
-    depth: int = 2,
-    num_cells: int = 64,
+    depth: int = NetworkSize.depth,
+    num_cells: int = NetworkSize.num_cells,
     activation_class: type[nn.Module] = nn.ReLU,
     observation_key: NestedKey = ("agents", "observation"),
     action_key: NestedKey = ("agents", "action"),

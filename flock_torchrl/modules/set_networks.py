@@ -19,6 +19,7 @@ from torchrl.data import Bounded, Composite, TensorSpec
 from torchrl.modules import MLP, Actor
 
 from flock_torchrl.modules.actors import bounds_from_spec
+from flock_torchrl.modules.sizes import NetworkSize, SetEncoderSize
 
 __all__ = [
     "OWN_FEATURES",
@@ -227,8 +228,9 @@ class DeepSetsActor(nn.Module):
         (4, 10, 2)
     """
 
-    def __init__(self, low: torch.Tensor, high: torch.Tensor, *, rho_c: float, encoder_depth: int = 1,
-                 encoder_cells: int = 64, pooling: str = "mean_max", head_depth: int = 2, head_cells: int = 64,
+    def __init__(self, low: torch.Tensor, high: torch.Tensor, *, rho_c: float,
+                 encoder_depth: int = SetEncoderSize.depth, encoder_cells: int = SetEncoderSize.num_cells, pooling: str = SetEncoderSize.pooling,
+                 head_depth: int = NetworkSize.depth, head_cells: int = NetworkSize.num_cells,
                  activation_class: type[nn.Module] = nn.ReLU, device: torch.device | str | None = None) -> None:
         super().__init__()
         low = torch.as_tensor(low, dtype=torch.get_default_dtype(), device=device)
@@ -289,8 +291,9 @@ class PooledCritic(nn.Module):
         torch.Size([4, 5, 1])
     """
 
-    def __init__(self, action_dim: int, *, rho_c: float, encoder_depth: int = 1, encoder_cells: int = 64,
-                 pooling: str = "mean_max", head_depth: int = 2, head_cells: int = 64,
+    def __init__(self, action_dim: int, *, rho_c: float,
+                 encoder_depth: int = SetEncoderSize.depth, encoder_cells: int = SetEncoderSize.num_cells, pooling: str = SetEncoderSize.pooling,
+                 head_depth: int = NetworkSize.depth, head_cells: int = NetworkSize.num_cells,
                  activation_class: type[nn.Module] = nn.ReLU, device: torch.device | str | None = None) -> None:
         super().__init__()
         self.rho_c = float(rho_c)

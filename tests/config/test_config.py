@@ -128,7 +128,7 @@ def test_bad_group_option_fails(compose_config):
         compose_config("replay=lifo")
 
 
-@pytest.mark.parametrize("path, line, key", [("model/mlp.yaml", "  num_cell: 32\n", "num_cell"),
+@pytest.mark.parametrize("path, line, key", [("model/mlp.yaml", "actor:\n  num_cell: 32\n", "num_cell"),
                                              ("env/reward/contact.yaml", "obstacle_lookahed: 0.3\n", "obstacle_lookahed"),
                                              ("env/static.yaml", "n_robot: 4\n", "n_robot")])
 def test_a_typo_inside_a_config_file_fails_at_compose_time(tmp_path, path, line, key):
