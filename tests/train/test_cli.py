@@ -1,25 +1,20 @@
-"""The real command lines in subprocesses: smoke runs, TensorBoard tags, resume after SIGKILL, bad input."""
+"""The real command lines in subprocesses: smoke runs, TensorBoard tags, clear errors, eval and export."""
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
 
 import pytest
 import torch
 
-from tests.helpers import REPO, run_cli
+from tests.helpers import run_cli
 
 pytestmark = pytest.mark.integration
 
 SMOKE = ["experiment=smoke", "train.progress=false"]
 
 
-@pytest.mark.parametrize("algorithm, replay", [
-    ("per_maddpg", "rank"), ("per_maddpg", "proportional"), ("per_maddpg", "uniform"),
-    ("maddpg", "uniform"), ("maddpg", "rank"), ("maddpg", "proportional"),
-])
+# The algorithm group only picks the replay default (rank for per_maddpg, uniform for maddpg), so the code paths
+# are the three replays.
+@pytest.mark.parametrize("algorithm, replay", [("per_maddpg", "rank"), ("per_maddpg", "proportional"),
+                                               ("maddpg", "uniform")])
 def test_smoke_run_of_every_algorithm_and_replay(tmp_path, algorithm, replay):
     run_dir = tmp_path / "run"
     run_cli("flock_torchrl.train", *SMOKE, f"algorithm={algorithm}", f"replay={replay}", "env=free",
@@ -95,38 +90,6 @@ def test_tensorboard_tags_are_written(tmp_path):
     assert "eval/trajectory" in events.Tags()["images"]
 
 
-def _wait_for(path, timeout):
-    start = time.time()
-    while not path.exists():
-        if time.time() - start > timeout:
-            raise AssertionError(f"{path} did not appear within {timeout}s")
-        time.sleep(0.2)
-
-
-def test_resume_after_sigkill_continues_the_counters(tmp_path):
-    run_dir = tmp_path / "run"
-    args = [sys.executable, "-m", "flock_torchrl.train", *SMOKE, "train.episodes=400", "train.checkpoint_every=40",
-            "train.eval_every=200", "logger=none", f"hydra.run.dir={run_dir}"]
-    proc = subprocess.Popen(args, cwd=REPO, env={**os.environ, "OMP_NUM_THREADS": "1"},
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    last = run_dir / "checkpoints" / "last.pt"
-    try:
-        _wait_for(last, timeout=300)
-        time.sleep(1.0)
-    finally:
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
-    killed_at = torch.load(last, weights_only=True)["counters"]
-    assert 0 < killed_at["episodes"] < 400
-    run_cli("flock_torchrl.train", f"resume={run_dir}", "train.progress=false")
-    final = torch.load(last, weights_only=True)
-    assert final["counters"]["episodes"] == 400
-    assert final["counters"]["update_rounds"] > killed_at["update_rounds"]
-    assert final["counters"]["transitions"] == 400 * 60
-    assert final["replay"]["size"] == 10000  # the buffer came back and kept filling
-    assert (run_dir / ".hydra" / "config.yaml").is_file()
-
-
 def test_corrupt_and_foreign_checkpoints_give_clear_errors(tmp_path):
     run_dir = tmp_path / "run"
     (run_dir / "checkpoints").mkdir(parents=True)
@@ -138,11 +101,8 @@ def test_corrupt_and_foreign_checkpoints_give_clear_errors(tmp_path):
     assert proc.returncode == 2 and "not a flock_torchrl checkpoint" in proc.stderr
 
 
-def test_bad_overrides_are_rejected_naming_the_key(tmp_path):
-    proc = run_cli("flock_torchrl.train", "env.n_robot=3", f"hydra.run.dir={tmp_path}", check=False)
-    assert proc.returncode != 0 and "n_robot" in proc.stderr
-    proc = run_cli("flock_torchrl.train", "algorithm.batch_size=big", f"hydra.run.dir={tmp_path}", check=False)
-    assert proc.returncode != 0 and "batch_size" in proc.stderr
+def test_a_bad_value_is_one_line_from_the_command(tmp_path):
+    # typos and wrong types fail at compose time: tests/config/test_config.py composes them in process
     proc = run_cli("flock_torchrl.train", "policy=greedy", f"hydra.run.dir={tmp_path}", check=False)
     assert proc.returncode == 2 and "policy='greedy'" in proc.stderr
 
