@@ -5,9 +5,14 @@ Usage::
     flock-report multirun/2026-12-13_16-00-00 --out docs/figures --table docs/results.md
 
 A run is any directory below the given paths that holds ``.hydra/config.yaml`` and ``tensorboard/``;
-runs are grouped by (scenario, algorithm) and aggregated over seeds: the figures draw the mean over seeds
-and the band between the lowest and the highest seed (it stays inside a bounded metric's range, as a
-t-interval around the mean would not); the table gives mean ± 95% t-interval half-width.
+runs are grouped by (scenario, algorithm) and aggregated over seeds as rliable does (Agarwal et al., 2021; see
+:mod:`flock_torchrl.metrics.aggregate`): the table gives, per scenario and algorithm, the number of runs and the
+interquartile mean ("IQM") of each final metric with its 95% stratified-bootstrap interval ``[lo, hi]``, and, where a
+scenario has two algorithms, the "probability of improvement" ``P(per_maddpg > maddpg)`` with its interval; the
+learning-curve figures draw the same IQM over seeds and the same interval as their band, and
+``sample_efficiency.png`` the IQM eval success and eval return against episodes (when some algorithm has two or
+more runs of a scenario: with one there is no interval). No interval leaves a metric's range (success in [0, 1],
+counts >= 0): a percentile interval of an IQM lies between the lowest and the highest seed.
 Runs that are missing tags or still running are used for what they have; one without any scalars (no or
 unreadable event files) is named in a warning.
 
@@ -21,6 +26,7 @@ under two of the given paths counts once.
 from __future__ import annotations
 
 import argparse
+import itertools
 import logging
 import math
 import sys
@@ -240,9 +246,10 @@ def _on_grid(curves: list[tuple[np.ndarray, np.ndarray]], grid: np.ndarray) -> n
 def seed_band(
     curves: list[tuple[np.ndarray, np.ndarray]], grid: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mean, lowest and highest value over seeds at each ``grid`` step (seeds that have reached it).
+    """Mean, lowest and highest value over seeds at each ``grid`` step (seeds that have reached it): the envelope
+    that :func:`iqm_band` (what the figures draw) lies within.
 
-    Min and max are values some seed took, so the band never leaves the metric's range (success in [0, 1],
+    Min and max are values some seed took, so the envelope never leaves the metric's range (success in [0, 1],
     counts ≥ 0), unlike a t-interval around the mean of a few seeds.
 
     Examples:
@@ -255,13 +262,24 @@ def seed_band(
     return np.nanmean(data, axis=0), np.nanmin(data, axis=0), np.nanmax(data, axis=0)
 
 
-def _t95(count: np.ndarray) -> np.ndarray:
-    """Two-sided 95% Student-t quantile for ``count`` samples (1.96 beyond 10).
+def iqm_band(
+    curves: list[tuple[np.ndarray, np.ndarray]], grid: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """IQM over seeds at each ``grid`` step (the seeds that have reached it) and its 95% stratified-bootstrap
+    interval: :func:`flock_torchrl.metrics.aggregate.iqm_curve`, the statistics of the table.
 
-    A table of the few sample sizes a sweep has, rather than scipy.stats.t.ppf: scipy is no dependency.
+    The interval lies between the lowest and the highest seed (:func:`seed_band`), so inside the metric's range.
+
+    Examples:
+        >>> grid = np.array([0.0, 1.0])
+        >>> value, low, high = iqm_band([(grid, np.array([1.0, 0.8])), (grid, np.array([1.0, 1.0]))], grid)
+        >>> value.tolist(), low.tolist(), high.tolist()
+        ([1.0, 0.9], [1.0, 0.8], [1.0, 1.0])
     """
-    table = {2: 12.706, 3: 4.303, 4: 3.182, 5: 2.776, 6: 2.571, 7: 2.447, 8: 2.365, 9: 2.306, 10: 2.262}
-    return np.array([table.get(int(c), 1.96) for c in np.atleast_1d(count)])
+    from flock_torchrl.metrics.aggregate import iqm_curve
+
+    curve = iqm_curve(_on_grid(curves, grid))
+    return curve.value, curve.low, curve.high
 
 
 def episodes_to_threshold(steps: np.ndarray, values: np.ndarray, fraction: float = 0.9, window: int = 5) -> float:
@@ -287,12 +305,14 @@ def episodes_to_level(steps: np.ndarray, values: np.ndarray, level: float, windo
     return float(steps[reached[0]]) if reached.size else math.nan
 
 
-BAND = "band: lowest to highest seed"
+BAND = "band: its 95% stratified-bootstrap interval, never beyond the lowest to highest seed"
+LEGEND = "band: 95% bootstrap interval"
+SAMPLE_EFFICIENCY = {"eval/success": "eval success", "eval/episode_return": "eval return"}
 
 
 def scenario_figure(scenario: str, runs: list[Run], window: int) -> Figure:
-    """The learning curves of one scenario, a panel per :data:`CURVES` tag: per algorithm the mean over its
-    seeds (smoothed over ``window`` logged points) and the :func:`seed_band` between the lowest and highest seed.
+    """The learning curves of one scenario, a panel per :data:`CURVES` tag: per algorithm the IQM over its
+    seeds (each smoothed over ``window`` logged points) and its 95% bootstrap interval (:func:`iqm_band`).
 
     Examples:
         >>> steps = np.array([0, 100, 200])
@@ -312,8 +332,8 @@ def scenario_figure(scenario: str, runs: list[Run], window: int) -> Figure:
                 continue
             curves = [(s, smooth(v, window)) for s, v in curves]
             grid = np.unique(np.concatenate([s for s, _ in curves]))
-            mean, low, high = seed_band(curves, grid)
-            (line,) = ax.plot(grid, mean, label=f"{algorithm} (n={len(curves)})")
+            value, low, high = iqm_band(curves, grid)
+            (line,) = ax.plot(grid, value, label=f"{algorithm} (n={len(curves)})")
             ax.fill_between(grid, low, high, color=line.get_color(), alpha=0.25, linewidth=0)
         ax.set_title(label)
         ax.set_xlabel("episode")
@@ -321,8 +341,8 @@ def scenario_figure(scenario: str, runs: list[Run], window: int) -> Figure:
         ax.grid(alpha=0.3)
     drawn = [ax for ax in axes.ravel() if ax.lines]
     if drawn:
-        drawn[0].legend(title=BAND, title_fontsize="small")
-    fig.suptitle(f"scenario: {scenario} (line: mean over seeds, {BAND}; moving average {window})")
+        drawn[0].legend(title=LEGEND, title_fontsize="small")
+    fig.suptitle(f"scenario: {scenario} (line: IQM over seeds, {BAND}; moving average {window})")
     return fig
 
 
@@ -336,6 +356,89 @@ def plot_scenario(scenario: str, runs: list[Run], out_dir: Path, window: int) ->
     path = out_dir / f"learning_curves_{scenario}.png"
     write_figure_atomically(fig, path, dpi=100)  # a full disk leaves no empty or partial image
     write_figure_atomically(fig, path.with_suffix(".svg"))
+    return path
+
+
+def sample_efficiency_figure(runs: list[Run]) -> Figure:
+    """IQM eval success (top) and eval return (bottom) against episodes, a column per scenario, a line per
+    algorithm with its 95% stratified-bootstrap band; the in-training evaluations as logged (no smoothing).
+
+    With several scenarios a last column gives the success IQM over all of them, bootstrapped stratified by
+    scenario (returns are not comparable across scenarios: no such panel for them).
+
+    Examples:
+        >>> steps = np.array([0, 100, 200])
+        >>> run = Run(Path("r"), "free", "maddpg", 0, scalars={"eval/success": (steps, np.array([0.0, 0.5, 1.0]))})
+        >>> [ax.get_title() for ax in sample_efficiency_figure([run, run]).axes]
+        ['free: eval success', 'free: eval return']
+    """
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
+
+    from flock_torchrl.metrics.aggregate import iqm_curve
+
+    scenarios = sorted({r.scenario for r in runs})
+    algorithms = sorted({r.algorithm for r in runs})
+    columns = len(scenarios) + (len(scenarios) > 1)
+    fig = Figure(figsize=(max(8.5, 4.5 * columns), 7), layout="constrained")
+    axes = fig.subplots(2, columns, squeeze=False)
+    colors = {name: f"C{i}" for i, name in enumerate(algorithms)}
+
+    def draw(ax, grid: np.ndarray, curve, algorithm: str, n: int) -> None:
+        ax.plot(grid, curve.value, color=colors[algorithm], label=f"{algorithm} (n={n})")
+        ax.fill_between(grid, curve.low, curve.high, color=colors[algorithm], alpha=0.25, linewidth=0)
+
+    for column, scenario in enumerate(scenarios):
+        for row, (tag, label) in enumerate(SAMPLE_EFFICIENCY.items()):
+            ax = axes[row, column]
+            for algorithm in algorithms:
+                curves = [r.scalars[tag] for r in runs
+                          if r.scenario == scenario and r.algorithm == algorithm and tag in r.scalars]
+                if curves:
+                    grid = np.unique(np.concatenate([s for s, _ in curves]))
+                    draw(ax, grid, iqm_curve(_on_grid(curves, grid)), algorithm, len(curves))
+            ax.set_title(f"{scenario}: {label}")
+    if len(scenarios) > 1:
+        ax = axes[0, -1]
+        for algorithm in algorithms:
+            by_scenario = [[r.scalars["eval/success"] for r in runs if r.scenario == scenario
+                            and r.algorithm == algorithm and "eval/success" in r.scalars] for scenario in scenarios]
+            by_scenario = [curves for curves in by_scenario if curves]
+            if by_scenario:
+                grid = np.unique(np.concatenate([s for curves in by_scenario for s, _ in curves]))
+                curve = iqm_curve([_on_grid(curves, grid) for curves in by_scenario])
+                draw(ax, grid, curve, algorithm, sum(map(len, by_scenario)))
+        ax.set_title("all scenarios: eval success\n(bootstrap stratified by scenario)")
+        axes[1, -1].set_axis_off()
+    for ax in axes.ravel():
+        if ax.axison:
+            ax.set_xlabel("episode")
+            ax.xaxis.set_major_locator(MaxNLocator(5))
+            ax.grid(alpha=0.3)
+    drawn = [ax for ax in axes.ravel() if ax.lines]
+    if drawn:
+        drawn[0].legend(title=LEGEND, title_fontsize="small")
+    fig.suptitle("sample efficiency: IQM over seeds of the in-training evaluations\n"
+                 f"({BAND}; no smoothing)", fontsize="medium")
+    return fig
+
+
+def plot_sample_efficiency(runs: list[Run], out_dir: Path) -> Path | None:
+    """Writes :func:`sample_efficiency_figure` as ``sample_efficiency.png`` into ``out_dir``, when some algorithm
+    has two or more runs of a scenario with in-training evaluations (with one there is no interval and the figure
+    would repeat the learning curves); ``None`` when it writes nothing.
+
+    Raises:
+        WriteFailedError: the figure cannot be written (it names the path); no partial image is left.
+    """
+    groups: dict[tuple[str, str], int] = {}
+    for run in runs:
+        if any(tag in run.scalars for tag in SAMPLE_EFFICIENCY):
+            groups[run.scenario, run.algorithm] = groups.get((run.scenario, run.algorithm), 0) + 1
+    if max(groups.values(), default=0) < 2:
+        return None
+    path = out_dir / "sample_efficiency.png"
+    write_figure_atomically(sample_efficiency_figure(runs), path, dpi=100)
     return path
 
 
@@ -387,32 +490,88 @@ def _final(run: Run, key: str) -> float:
     return float(series[1][-1]) if series is not None else math.nan
 
 
+HIGHER_IS_BETTER = {"success": True, "episode_return": True, "connectivity": True, "ccbrr": False, "ccbro": False}
+"""The final metrics the probability of improvement is given for, and which way is better (the contact counts:
+lower). MDBRT and MDBRR (distances to the target and between robots) have no better way in every scenario."""
+TABLE_CAPTION = "per scenario and algorithm: IQM over seeds (interquartile mean) [95% stratified-bootstrap interval]"
+
+
 def summary_table(runs: list[Run], baselines: dict | None = None) -> str:
-    rows = [f"| scenario | policy | seeds | episodes to 90% | episodes to success {SUCCESS_LEVEL} | "
+    """The Markdown table of a sweep: per scenario and algorithm the number of runs (``seeds``) and the IQM
+    ``[lo, hi]`` of the episodes to convergence and of each final metric (:func:`_final`); the baselines' single
+    evaluation; the PER-MADDPG / MADDPG ratios of the IQM episodes; and, per scenario with two algorithms, lines
+    ``probability of improvement P(a > b) = p [lo, hi]`` (``<`` for the contact counts, where lower is better).
+
+    A metric some runs of a group lack is the IQM of the others, with their count: ``0.950 [0.900, 1.000] (n=2)``.
+
+    Examples:
+        >>> steps = np.array([0, 100])
+        >>> runs = [Run(Path(f"r{s}"), "free", a, s, scalars={"eval/success": (steps, np.array([0.0, v]))})
+        ...         for a, v in (("maddpg", 0.5), ("per_maddpg", 1.0)) for s in (0, 1)]
+        >>> table = summary_table(runs)
+        >>> [line for line in table.splitlines() if "| per_maddpg |" in line][0].split(" | ")[5]
+        '1.000 [1.000, 1.000]'
+        >>> [line for line in table.splitlines() if "success:" in line]
+        ['- free, success: probability of improvement P(per_maddpg > maddpg) = 1.00 [1.00, 1.00]']
+    """
+    from flock_torchrl.metrics.aggregate import iqm_interval
+
+    caption = TABLE_CAPTION + ("; baselines: one evaluation, no interval" if baselines else "")
+    rows = [caption, "", f"| scenario | policy | seeds | episodes to 90% | episodes to success {SUCCESS_LEVEL} | "
             + " | ".join(FINAL_KEYS) + " |", "|---" * (5 + len(FINAL_KEYS)) + "|"]
-    ratios = []
+    ratios, improvements = [], []
     for scenario in sorted({r.scenario for r in runs}):
-        means: dict[str, tuple[float, float]] = {}
-        for algorithm in sorted({r.algorithm for r in runs if r.scenario == scenario}):
+        episodes: dict[str, tuple[float, float]] = {}
+        algorithms = sorted({r.algorithm for r in runs if r.scenario == scenario})
+        for algorithm in algorithms:
             group = [r for r in runs if r.scenario == scenario and r.algorithm == algorithm]
-            to_90_text, to_90 = _fmt([episodes_to_threshold(*r.scalars["train/episode_return"])
-                                      for r in group if "train/episode_return" in r.scalars], digits=0)
-            to_level_text, to_level = _fmt([_episodes_to_success(r) for r in group], digits=0)
-            means[algorithm] = (to_90, to_level)
-            finals = [_fmt([_final(r, k) for r in group])[0] for k in FINAL_KEYS]
-            rows.append(f"| {scenario} | {algorithm} | {len(group)} | {to_90_text} | {to_level_text} | "
-                        + " | ".join(finals) + " |")
+            to_90 = iqm_interval([episodes_to_threshold(*r.scalars["train/episode_return"])
+                                  for r in group if "train/episode_return" in r.scalars])
+            to_level = iqm_interval([_episodes_to_success(r) for r in group])
+            episodes[algorithm] = (to_90.value, to_level.value)
+            finals = [_interval_text(iqm_interval([_final(r, k) for r in group]), len(group)) for k in FINAL_KEYS]
+            rows.append(f"| {scenario} | {algorithm} | {len(group)} | {_interval_text(to_90, len(group), 0)} | "
+                        f"{_interval_text(to_level, len(group), 0)} | " + " | ".join(finals) + " |")
         for name, metrics in (baselines or {}).get(scenario, {}).items():
             rows.append(f"| {scenario} | {name} | - | - | - | "
                         + " | ".join(f"{metrics[k]:.3f}" for k in FINAL_KEYS) + " |")
-        if "maddpg" in means and "per_maddpg" in means:
-            per, base = means["per_maddpg"], means["maddpg"]
-            ratios.append(f"| {scenario} | {per[0] / base[0]:.2f} | {per[1] / base[1]:.2f} |")
+        if "maddpg" in episodes and "per_maddpg" in episodes:
+            per, base = episodes["per_maddpg"], episodes["maddpg"]
+            ratios.append(f"| {scenario} | {_ratio(per[0], base[0])} | {_ratio(per[1], base[1])} |")
+        improvements += _improvement_lines(scenario, [r for r in runs if r.scenario == scenario], algorithms)
     table = "\n".join(rows)
     if ratios:
-        table += (f"\n\n| scenario | PER-MADDPG / MADDPG episodes to 90% | ... to success {SUCCESS_LEVEL} |"
+        table += (f"\n\n| scenario | PER-MADDPG / MADDPG IQM episodes to 90% | ... to success {SUCCESS_LEVEL} |"
                   "\n|---|---|---|\n" + "\n".join(ratios))
+    if improvements:
+        table += ("\n\nprobability of improvement over seeds [95% stratified-bootstrap interval]: P(a > b) for "
+                  "success, return and connectivity, P(a < b) for the contact counts (lower is better)\n\n"
+                  + "\n".join(improvements))
     return table
+
+
+def _improvement_lines(scenario: str, runs: list[Run], algorithms: list[str]) -> list[str]:
+    """``- <scenario>, <metric>: probability of improvement P(a > b) = p [lo, hi]`` per pair of ``algorithms``
+    (per_maddpg first) and :data:`HIGHER_IS_BETTER` metric both have values of."""
+    from flock_torchrl.metrics.aggregate import probability_of_improvement_interval
+
+    ordered = sorted(algorithms, key=lambda name: (name != "per_maddpg", name))
+    lines = []
+    for first, second in itertools.combinations(ordered, 2):
+        for key, higher in HIGHER_IS_BETTER.items():
+            x, y = ([_final(r, key) for r in runs if r.algorithm == name] for name in (first, second))
+            p = probability_of_improvement_interval(x, y, higher_is_better=higher)
+            if math.isnan(p.value):
+                continue
+            sign, note = (">", "") if higher else ("<", " (lower is better)")
+            lines.append(f"- {scenario}, {key}{note}: probability of improvement P({first} {sign} {second}) = "
+                         f"{p.value:.2f} [{p.low:.2f}, {p.high:.2f}]")
+    return lines
+
+
+def _ratio(a: float, b: float) -> str:
+    """``a / b`` to two digits; ``n/a`` where either is missing (a curve that never got there) or ``b`` is 0."""
+    return f"{a / b:.2f}" if math.isfinite(a) and math.isfinite(b) and b != 0 else "n/a"
 
 
 def _episodes_to_success(run: Run) -> float:
@@ -420,15 +579,13 @@ def _episodes_to_success(run: Run) -> float:
     return episodes_to_level(*series, SUCCESS_LEVEL) if series is not None else math.nan
 
 
-def _fmt(values: list[float], digits: int = 3) -> tuple[str, float]:
-    values = np.array([v for v in values if not math.isnan(v)], dtype=np.float64)
-    if values.size == 0:
-        return "n/a", math.nan
-    mean = values.mean()
-    if values.size == 1:
-        return f"{mean:.{digits}f}", mean
-    half = _t95(np.array([values.size]))[0] * values.std(ddof=1) / math.sqrt(values.size)
-    return f"{mean:.{digits}f} ± {half:.{digits}f}", mean
+def _interval_text(interval, runs: int, digits: int = 3) -> str:
+    """``value [low, high]`` of an :class:`~flock_torchrl.metrics.aggregate.Interval`; ``(n=k)`` when it is over
+    fewer than the group's ``runs``; ``n/a`` over none."""
+    if interval.n == 0:
+        return "n/a"
+    text = f"{interval.value:.{digits}f} [{interval.low:.{digits}f}, {interval.high:.{digits}f}]"
+    return text if interval.n == runs else f"{text} (n={interval.n})"
 
 
 def _check_output(path: Path, option: str, *, directory: bool) -> None:
@@ -487,6 +644,9 @@ def main(argv: list[str] | None = None) -> None:
     try:
         for scenario in sorted({r.scenario for r in runs}):
             path = plot_scenario(scenario, [r for r in runs if r.scenario == scenario], args.out, args.window)
+            print(f"wrote {path}")
+        path = plot_sample_efficiency(runs, args.out)
+        if path is not None:
             print(f"wrote {path}")
         baselines = (evaluate_finals(runs, args.eval_episodes, args.eval_seed, args.checkpoint)
                      if args.eval_episodes > 0 else None)
