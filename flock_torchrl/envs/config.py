@@ -145,7 +145,7 @@ class FlockingConfig:
     wall_zero_velocity: bool = True  # (ours) robots hitting a wall lose their outward velocity
     smooth_min_speed: float = 1e-6  # R^p is 0 below this speed (the turning angle is undefined)
     # (ours) nearest: one slot learns to avoid whichever obstacle is closest; at 20k episodes it cut CCBRO by 15-20%
-    # at the same success (docs/reward_design.md §9). index: obstacle k in slot k, the paper's fixed layout.
+    # at the same success (docs/history/reward_rounds.md §9). index: obstacle k in slot k, the paper's fixed layout.
     obstacle_order: str = "nearest"
     reward: RewardConfig = field(default_factory=RewardConfig)  # eq. (12)-(17): the tuned preset's weights
 

@@ -3,7 +3,7 @@
 The safety terms take their thresholds from the config with a *margin*: R^s penalises ``d_ij < ρ_n + m_n``,
 R^c penalises ``d_ij > ρ_c - m_c`` and R^o penalises ``d_ik < ρ_o + m_o``. With all margins 0 these are the
 paper's eq. (14)-(16) exactly; the metrics (CCBRR, CCBRO, connectivity) always use the bare ρ's. A margin
-makes the penalty start before the violation that the metric counts (see ``conf/env/_base.yaml``).
+makes the penalty start before the violation that the metric counts (see ``RewardConfig`` in ``flock_torchrl/envs/config.py``).
 
 Pairwise inputs have shape ``[N, K, *batch]`` (robot i, other entity k); the terms come out as
 ``[N, *batch]``, *unweighted*; :func:`weighted_reward` applies the weights ω of eq. (12).
@@ -16,7 +16,7 @@ Three terms are ours, not the paper's; with their weights at 0 the reward is the
   walls are a free brake: the policies learn to hit them at full speed next to a corner target.
 * R^u (:func:`speed_term`), ``-max(0, ‖v_i‖ - v_soft)``, a soft speed limit. It was added to test whether the
   obstacle contacts came from robots too fast to turn away once an obstacle comes into view at ρ_p; they did
-  not (docs/reward_design.md §8), and it is off by default.
+  not (docs/history/reward_rounds.md §8), and it is off by default.
 
 ``obstacle_lookahead`` (ours; 0 is eq. 16) makes R^o's linear penalty act on the *closest approach* within
 the next τ seconds at the current relative velocity (:func:`closest_approach`), so an obstacle on a

@@ -1,6 +1,6 @@
 # env/reward=paper: eq. (12)-(17) exactly. Every safety margin, contact cost and term of ours is 0 and R^c is
 # uncapped, so each penalty starts at the bare rho_n / rho_c / rho_o as in the paper. The paper gives no weights:
-# these are the first ones we trained with (docs/reward_design.md §1, "the paper reward"); r_* and w_goal /
+# these are the first ones we trained with (docs/history/reward_rounds.md §1, "the paper reward"); r_* and w_goal /
 # w_smooth are the tuned defaults (RewardConfig). Only the differences from those defaults are listed.
 w_separation: 10.0
 w_cohesion: 1.0
