@@ -15,6 +15,7 @@ from torch import nn
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import ValueEstimators
 
+from flock_torchrl.objectives.functional import actor_loss, critic_loss, td_target, with_own_action
 from flock_torchrl.objectives.maddpg_networks import (
     AgentwiseNetworks,
     SetNetworks,
@@ -44,6 +45,9 @@ class MADDPGLoss(LossModule):
 
     Target parameters are created by :meth:`~torchrl.objectives.LossModule.convert_to_functional` and are
     updated by :class:`torchrl.objectives.SoftUpdate` (``SoftUpdate(loss, tau=0.01)``).
+
+    The math of both losses is written once, in :mod:`flock_torchrl.objectives.functional`, which
+    :class:`~flock_torchrl.objectives.BatchedMADDPGUpdate` (all agents in one stacked pass) calls too.
 
     Algorithm 1 steps each agent in turn; use the per-agent methods for it::
 
@@ -366,15 +370,10 @@ class MADDPGLoss(LossModule):
         with torch.no_grad():
             if next_action is None:
                 next_action = nets.target_next_action(tensordict)
-            next_q = nets.target_value(tensordict, next_action, agent)
-            # truncation bootstraps: only terminated zeroes the next value
-            target = torch.add(reward, next_q.masked_fill(terminated, 0.0), alpha=self.gamma)
+            target = td_target(reward, nets.target_value(tensordict, next_action, agent), terminated, self.gamma)
         q = nets.value(tensordict, tensordict.get(self._key_action), agent)
-        delta = (q - target).squeeze(-1)
-        squared = delta.square()
-        weight = self._priority_weight(tensordict, squared)
-        loss = squared.mean() if weight is None else (weight * squared).mean()
-        return loss, delta.detach().abs(), q.detach(), target
+        loss, abs_td_error = critic_loss(q, target, self._priority_weight(tensordict, q.shape[:-1], q.dtype))
+        return loss, abs_td_error, q.detach(), target
 
     def actor_loss(self, tensordict: TensorDictBase, agent: int) -> torch.Tensor:
         """Actor ``agent``'s deterministic policy-gradient loss, eq. (7) (plus the openai/maddpg regularizer)."""
@@ -385,19 +384,14 @@ class MADDPGLoss(LossModule):
         nets = self._agent_nets
         action = tensordict.get(self._key_action).detach()
         policy_action, param = nets.policy_action(tensordict, agent)
-        joint_action = torch.cat(
-            [action[..., :agent, :], policy_action.unsqueeze(-2), action[..., agent + 1 :, :]], dim=-2
-        )
-        q = nets.value(tensordict, joint_action, agent, detach_params=True)
-        loss = -q.mean()
-        if self.actor_regularization:
-            if param is None:
-                raise KeyError(
-                    f"actor_regularization={self.actor_regularization} squares the actor's pre-squash output, but "
-                    f"actor_network writes no {self._key_param!r}; set_keys(param=...) or actor_regularization=0"
-                )
-            loss = loss + self.actor_regularization * param.square().mean()
-        return loss
+        if self.actor_regularization and param is None:
+            raise KeyError(
+                f"actor_regularization={self.actor_regularization} squares the actor's pre-squash output, but "
+                f"actor_network writes no {self._key_param!r}; set_keys(param=...) or actor_regularization=0"
+            )
+        own = torch.arange(self.n_agents, device=action.device).eq(agent).unsqueeze(-1)  # agent's one-hot [N, 1]
+        q = nets.value(tensordict, with_own_action(action, policy_action, own), agent, detach_params=True)
+        return actor_loss(q, param, self.actor_regularization)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """All agents' losses from one shared batch; writes ``|δ|`` ``[*B, N]`` to ``tensordict[priority]``.
@@ -431,7 +425,10 @@ class MADDPGLoss(LossModule):
         )
 
     # --------------------------------------------------------------- helpers
-    def _priority_weight(self, tensordict: TensorDictBase, squared: torch.Tensor) -> torch.Tensor | None:
+    def _priority_weight(
+        self, tensordict: TensorDictBase, shape: torch.Size, dtype: torch.dtype
+    ) -> torch.Tensor | None:
+        """The batch's importance weights of ``shape`` ``[*B]``, ``None`` when unweighted."""
         if not self.use_prioritized_weights:
             return None
         weight = tensordict.get(self._key_priority_weight, None)
@@ -439,12 +436,12 @@ class MADDPGLoss(LossModule):
             if self.use_prioritized_weights is True:
                 raise KeyError(f"use_prioritized_weights=True but the batch has no {self._key_priority_weight!r}")
             return None
-        if weight.numel() != squared.numel():
+        if weight.numel() != shape.numel():
             raise ValueError(
-                f"{self._key_priority_weight!r} must hold one weight per transition, shape {tuple(squared.shape)}, "
+                f"{self._key_priority_weight!r} must hold one weight per transition, shape {tuple(shape)}, "
                 f"got {tuple(weight.shape)}"
             )
-        return weight.reshape(squared.shape).to(squared.dtype)
+        return weight.reshape(shape).to(dtype)
 
     def _check_agent(self, agent: int) -> None:
         if not isinstance(agent, int) or not 0 <= agent < self.n_agents:
