@@ -131,6 +131,10 @@ class AgentwiseNetworks:
         """The keys the networks read: the loss's observation and action keys."""
         return [self.loss._key_observation, self.loss._key_action]
 
+    def target_params(self) -> dict[str, list[list[torch.Tensor]]]:
+        """Each agent's target tensors, ``{"actor": [agent][position], "critic": ...}``, in parameter order."""
+        return self._targets()
+
     def _targets(self) -> dict[str, list[list[torch.Tensor]]]:
         """Per-agent target tensors, built once; the cache goes with every ``.to()`` / dtype cast of the loss."""
         loss = self.loss

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import torch
@@ -72,6 +73,7 @@ class MADDPGOptimizers:
         self.actor = _per_agent(self.actor_params, optimizer_class, actor_lr, optimizer_kwargs)
         self.critic = _per_agent(self.critic_params, optimizer_class, critic_lr, optimizer_kwargs)
         self.base_lr = {"actor": actor_lr, "critic": critic_lr}
+        self._joints: dict[str, tuple[torch.optim.Optimizer, list[dict]]] = {}  # see step_stacked
 
     def set_lr_scale(self, scale: float) -> None:
         """Sets every learning rate to ``scale`` times its initial value (for a schedule driven by the caller).
@@ -96,6 +98,71 @@ class MADDPGOptimizers:
     def step_actor(self, agent: int, loss: torch.Tensor) -> torch.Tensor:
         """Backpropagates actor ``agent``'s loss, clips its gradient and steps its optimizer."""
         return self._step(self.actor[agent], self.actor_params[agent], loss)
+
+    def step_stacked(self, network: str, grads: Sequence[torch.Tensor]) -> torch.Tensor:
+        """Steps every agent's ``network`` (``"actor"`` or ``"critic"``) from gradients stacked over agents.
+
+        ``grads[l]`` ``[N, *shape]`` holds in row ``i`` agent ``i``'s gradient of its ``l``-th parameter (in
+        :attr:`actor_params` / :attr:`critic_params` order). The same as :meth:`step_actor` / :meth:`step_critic`
+        for every agent, with these gradients in place of a backward: each agent's gradient is clipped by its own
+        norm (``clip_grad_norm_``'s rule, one norm per row; the rows are scaled in place), then each agent's
+        optimizer steps on its own parameters and state.
+
+        The ``N`` steps run as one :meth:`~torch.optim.Optimizer.step` of one more optimizer of the agents' class
+        and settings over every agent's parameters, whose ``state`` holds the agents' own per-parameter state
+        dicts (the same objects, relinked whenever an agent's optimizer replaced its state, e.g. at
+        ``load_state_dict``). torch's optimizers (Adam among them) update each parameter from its own gradient
+        and state only, so this is the ``N`` per-agent steps, bit for bit (tested); one call instead of ``N``:
+        0.23 vs 0.37 ms per network kind, the per-call overhead of ``step`` (3 agents, CPU, fused Adam; with the
+        clipping, this method 1.16-1.2x, ``benchmarks/bench_maddpg_update.py --pieces``: ``per_agent_steps``).
+        Agents whose optimizers differ in class or settings are stepped one by one. The agents' step hooks are
+        not called.
+
+        Returns:
+            The gradient norms before clipping ``[N]`` (zeros when clipping is off).
+
+        Raises:
+            ValueError: with parameter sharing (one optimizer, which Algorithm 1 steps once per agent in turn).
+        """
+        optimizers, agent_params = getattr(self, network), getattr(self, f"{network}_params")
+        if len(_distinct(optimizers)) != self.n_agents:
+            raise ValueError(f"the {network}s share their parameters: step them agent by agent with step_{network}")
+        # torch 2.14's fused Adam on CPU reads a non-contiguous gradient in memory order: wrong steps, silently
+        grads = [g.contiguous() for g in grads]
+        norms = _clip_rows_(grads, self.max_grad_norm)
+        for agent, params in enumerate(agent_params):
+            for param, grad in zip(params, grads, strict=True):
+                param.grad = grad[agent]
+        joint = self._joint_optimizer(network)
+        for optimizer in [joint] if joint is not None else optimizers:
+            optimizer.step()
+        for params in agent_params:
+            for param in params:
+                param.grad = None
+        return norms
+
+    def _joint_optimizer(self, network: str) -> torch.optim.Optimizer | None:
+        """The optimizer over every agent's ``network`` parameters holding their states (see :meth:`step_stacked`),
+        with the agents' current settings; ``None`` if the agents' optimizers differ in class or settings."""
+        optimizers, agent_params = getattr(self, network), getattr(self, f"{network}_params")
+        if any(type(opt) is not type(optimizers[0]) or len(opt.param_groups) != 1 for opt in optimizers):
+            return None
+        groups = [opt.param_groups[0] for opt in optimizers]
+        if any(not _same_settings(group, groups[0]) for group in groups[1:]):
+            return None
+        joint, linked = self._joints.get(network, (None, None))
+        if joint is None or type(joint) is not type(optimizers[0]):
+            flat = [param for params in agent_params for param in params]
+            joint, linked = type(optimizers[0])(flat, **optimizers[0].defaults), None
+        joint.param_groups[0].update((k, v) for k, v in groups[0].items() if k != "params")  # e.g. set_lr_scale
+        states = [opt.state for opt in optimizers]  # held, so that a replaced one is never mistaken for it
+        if linked is None or any(state is not old for state, old in zip(states, linked, strict=True)):
+            # first call, or an agent's optimizer replaced its state (load_state_dict)
+            for optimizer, params in zip(optimizers, agent_params, strict=True):
+                for param in params:
+                    joint.state[param] = optimizer.state[param]  # created empty if never stepped; the step fills it
+        self._joints[network] = (joint, states)
+        return joint
 
     def _step(self, optimizer: torch.optim.Optimizer, params: list[nn.Parameter], loss: torch.Tensor) -> torch.Tensor:
         optimizer.zero_grad(set_to_none=True)
@@ -145,6 +212,37 @@ def _per_agent(
             by_first_param[key] = optimizer_class(agent_params, lr=lr, **kwargs)
         optimizers.append(by_first_param[key])
     return optimizers
+
+
+def _clip_rows_(grads: list[torch.Tensor], max_norm: float | None) -> torch.Tensor:
+    """Scales row ``i`` of every stack by ``torch.nn.utils.clip_grad_norm_``'s factor for row ``i``'s norm.
+
+    Returns:
+        The rows' norms before scaling ``[N]`` (zeros when ``max_norm`` is ``None``: nothing is scaled).
+    """
+    if max_norm is None:
+        return torch.zeros(grads[0].shape[0], device=grads[0].device)
+    norms = torch.linalg.vector_norm(torch.cat([g.view(g.shape[0], -1) for g in grads], dim=1), dim=1)
+    factor = (max_norm / (norms + 1e-6)).clamp(max=1.0)  # clip_grad_norm_'s eps and clamp
+    for g in grads:
+        g.mul_(factor.view(-1, *([1] * (g.ndim - 1))))
+    return norms
+
+
+def _same_settings(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Whether two parameter groups' settings (all but ``params``) are equal; a tensor setting (lr) by value."""
+    if a.keys() != b.keys():
+        return False
+    for key, value in a.items():
+        if key == "params":
+            continue
+        other = b[key]
+        if isinstance(value, torch.Tensor) or isinstance(other, torch.Tensor):
+            if not (isinstance(value, torch.Tensor) and isinstance(other, torch.Tensor) and torch.equal(value, other)):
+                return False
+        elif value != other:
+            return False
+    return True
 
 
 def _distinct(optimizers: list[torch.optim.Optimizer]) -> list[torch.optim.Optimizer]:

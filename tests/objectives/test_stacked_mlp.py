@@ -1,4 +1,5 @@
-"""StackedMLP: the written-out forward and backward equal autograd on each agent's own nn.Sequential."""
+"""StackedMLP: the written-out forward and backward, and the autograd node over them, equal autograd on each agent's
+own nn.Sequential."""
 
 from __future__ import annotations
 
@@ -70,3 +71,48 @@ def test_workspace_buffers_follow_shape_and_dtype() -> None:
     assert workspace.buffer("x", (2, 3), torch.zeros(1)) is a
     assert workspace.buffer("x", (4, 3), torch.zeros(1)).shape == (4, 3)
     assert workspace.buffer("x", (4, 3), torch.zeros(1, dtype=torch.float64)).dtype == torch.float64
+
+
+@pytest.mark.parametrize("activation", [nn.ReLU, nn.Tanh, nn.ELU])
+@pytest.mark.parametrize("skip_first", [False, True])
+def test_the_autograd_node_equals_autograd(activation, skip_first) -> None:
+    """``mlp(...)`` is differentiable: autograd around it (here a weighted sum) reaches parameters and input."""
+    networks = make_networks(activation, 2)
+    inputs = torch.randn(N, B, IN)
+    weights = torch.randn(N, B, 2)
+    params = [p.requires_grad_() for p in stacked(networks)]
+    mlp, workspace = StackedMLP(list(networks[0])), Workspace()
+    if skip_first:
+        first = torch.stack([networks[n][0](inputs[n]) for n in range(N)]).detach().requires_grad_()
+        expected = torch.stack([networks[n][1:](first[n]) for n in range(N)])
+        leaf = first
+    else:
+        leaf = inputs.clone().requires_grad_()
+        expected = torch.stack([net(leaf[n]) for n, net in enumerate(networks)])
+    expected_grads = torch.autograd.grad((expected * weights).sum(),
+                                         [leaf, *[p for net in networks for p in net.parameters()]], allow_unused=True)
+    for _ in range(2):  # the second call reuses the workspace's buffers
+        if skip_first:
+            out = mlp(None, params, first_layer_output=leaf, workspace=workspace, name="net")
+        else:
+            out = mlp(leaf, params, workspace=workspace, name="net")
+        torch.testing.assert_close(out, expected.detach(), **TOL)
+        leaf_grad, *grads = torch.autograd.grad((out * weights).sum(), [leaf, *params], allow_unused=True)
+        torch.testing.assert_close(leaf_grad, expected_grads[0], **TOL)
+        per_agent = [list(net.parameters()) for net in networks]
+        for position, grad in enumerate(grads):
+            if skip_first and position < 2:  # the first layer is the caller's
+                assert grad is None
+                continue
+            reference = torch.stack([expected_grads[1 + n * len(per_agent[0]) + position] for n in range(N)])
+            torch.testing.assert_close(grad, reference, **TOL)
+
+
+def test_the_node_is_backpropagated_once() -> None:
+    """Its backward overwrites the hidden outputs it read last: a second backward fails instead of being wrong."""
+    networks = make_networks(nn.ReLU, 1)
+    params = [p.requires_grad_() for p in stacked(networks)]
+    out = StackedMLP(list(networks[0]))(torch.randn(N, B, IN), params, workspace=Workspace(), name="net")
+    out.sum().backward(retain_graph=True)
+    with pytest.raises(AttributeError):
+        out.sum().backward()
