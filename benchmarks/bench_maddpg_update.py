@@ -18,6 +18,15 @@ short blocks of rounds, medians. With one thread the clock is the process CPU ti
 jobs on a shared machine do not inflate it by descheduling us), else wall time.
 
 Usage: ``python benchmarks/bench_maddpg_update.py [--rounds 300] [--block-size 5] [--threads 1 2]``
+
+``--pieces`` times instead the batched round against itself with one hand-written piece replaced by the autograd
+form it stands for (each kept only where it is worth >= 1.2x, see ``objectives/batched_update.py``), same run,
+interleaved, medians: ``autograd_networks`` (autograd through the same ``bmm`` products instead of
+``StackedMLP``'s written-out backward), ``with_own_action`` (the actor's critic on the joint input with ``a_i``
+replaced, as the sequential path builds it, instead of through the first layer's own-action columns),
+``autograd_product`` (autograd's gradient of those columns' product), ``per_agent_steps`` (each agent's optimizer
+stepped in turn instead of one call over all agents): ``python benchmarks/bench_maddpg_update.py --pieces
+--rounds 200 --threads 1 --adam fused --sampling per_agent``.
 """
 
 from __future__ import annotations
@@ -27,6 +36,7 @@ import copy
 import json
 import statistics
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import torch
@@ -38,6 +48,9 @@ from torchrl.objectives import SoftUpdate
 
 from flock_torchrl.modules import make_maddpg_actor, make_maddpg_critic
 from flock_torchrl.objectives import BatchedMADDPGUpdate, ForeachSoftUpdate, MADDPGLoss, MADDPGOptimizers
+from flock_torchrl.objectives import batched_update
+from flock_torchrl.objectives.functional import actor_loss, with_own_action
+from flock_torchrl.objectives.stacked_mlp import StackedMLP, linear
 
 RESULTS = Path(__file__).parent / "results" / "maddpg_update.json"
 
@@ -252,6 +265,125 @@ def measure(
     }
 
 
+# ----------------------------------------------------------------------------- the hand-written pieces
+def _autograd_network(mlp: StackedMLP, inputs, params, *, first_layer_output=None, workspace=None, name=""):
+    """StackedMLP's forward through the same products, differentiated by autograd (no buffers, no in-place)."""
+    index, out, layers = 0, inputs, mlp.layers
+    if first_layer_output is not None:
+        index, out, layers = mlp.first_layer_size, first_layer_output, layers[1:]
+    for layer in layers:
+        if isinstance(layer, nn.Linear):
+            bias = params[index + 1] if layer.bias is not None else None
+            out = linear(out, params[index], bias)
+            index += 1 if bias is None else 2
+        else:
+            out = layer(out)
+    return out
+
+
+def _actor_loss_with_own_action(self, data, params):
+    """The actor loss of BatchedMADDPGUpdate through the whole joint input with a_i replaced (with_own_action)."""
+    param = self.actor_mlp(data["own_observation"], params, workspace=self._workspace, name="actor")
+    own_action = self.actor.squash(param.transpose(0, 1)).transpose(0, 1)
+    critics = self._stacked("critic", self.optimizers.critic_params)
+    n = self.n_agents
+    own = torch.eye(n, dtype=torch.bool).unsqueeze(-1).expand(n, n, 1)  # agent i's one-hot, for batch i
+    observation, action = data["observation"], data["action"]
+    if data["shared"]:
+        observation, action = observation.expand(n, *observation.shape), action.expand(n, *action.shape)
+    joint_action = with_own_action(action, own_action, own.unsqueeze(1))  # [N, K, N, act]
+    joint = self.critic.joint_input(observation, joint_action)
+    value = self.critic_mlp(joint, critics, workspace=self._workspace, name="actor_critic")
+    return actor_loss(value, param, self.loss.actor_regularization, dim=(1, 2))
+
+
+class _AutogradProduct:
+    @staticmethod
+    def apply(out, x, w):
+        return out.baddbmm_(x, w.transpose(1, 2))
+
+
+PIECES = {
+    "autograd_networks": (StackedMLP, "__call__", _autograd_network),
+    "with_own_action": (BatchedMADDPGUpdate, "_actor_loss", _actor_loss_with_own_action),
+    "autograd_product": (batched_update, "_AddProduct", _AutogradProduct),
+    "per_agent_steps": (MADDPGOptimizers, "_joint_optimizer", lambda self, network: None),
+}
+
+
+@contextmanager
+def replaced(piece: str | None):
+    if piece is None:
+        yield
+        return
+    owner, attribute, replacement = PIECES[piece]
+    original = getattr(owner, attribute)
+    setattr(owner, attribute, replacement)
+    try:
+        yield
+    finally:
+        setattr(owner, attribute, original)
+
+
+def measure_pieces(args: argparse.Namespace, n: int, obs_dim: int, act_dim: int, mode: str, adam: str) -> dict:
+    """Median batched round of the shipped update and of each variant with one piece replaced, interleaved."""
+    torch.manual_seed(0)
+    batches = make_batches(n, obs_dim, act_dim, args.batch, args.max_force, n)
+    variants = [None, *PIECES]
+    impls = {piece: TorchRLMADDPG(n, obs_dim, act_dim, args.width, args.max_force, args, adam == "fused",
+                                  ForeachSoftUpdate, True) for piece in variants}
+    shared = mode == "shared"
+    for piece, impl in impls.items():
+        with replaced(piece):
+            time_rounds(impl, batches, shared, args.warmup)
+    times: dict[str | None, list[float]] = {piece: [] for piece in variants}
+    parts: dict[str | None, dict[str, list[float]]] = {piece: {part: [] for part in PARTS} for piece in variants}
+    for block in range(args.rounds // args.block_size):
+        for piece in variants[block % len(variants):] + variants[:block % len(variants)]:
+            with replaced(piece), timed_parts(parts[piece]):
+                times[piece] += time_rounds(impls[piece], batches, shared, args.block_size)
+    medians = {piece: statistics.median(t) * 1e3 for piece, t in times.items()}
+    part_medians = {piece: {part: statistics.median(t) * 1e3 for part, t in by_part.items()}
+                    for piece, by_part in parts.items()}
+    shipped = medians[None]
+    row = {"adam": adam, "sampling": mode, "shipped_ms": round(shipped, 3), "rounds": len(times[None]),
+           "shipped_parts_ms": {part: round(t, 3) for part, t in part_medians[None].items()}}
+    for piece in PIECES:
+        row[f"{piece}_ms"] = round(medians[piece], 3)
+        row[f"{piece}_ratio"] = round(medians[piece] / shipped, 3)
+        row[f"{piece}_parts_ratio"] = {part: round(t / part_medians[None][part], 3)
+                                       for part, t in part_medians[piece].items()}
+    return row
+
+
+# the parts of a batched round timed apart: its critic and actor losses with their gradients, the optimizer steps
+PARTS = {"critic_gradients": (BatchedMADDPGUpdate, "_critic_gradients"),
+         "actor_gradients": (BatchedMADDPGUpdate, "_actor_gradients"),
+         "steps": (MADDPGOptimizers, "step_stacked")}
+
+
+@contextmanager
+def timed_parts(record: dict[str, list[float]]):
+    clock = time.process_time if torch.get_num_threads() == 1 else time.perf_counter
+    originals = {part: getattr(owner, attribute) for part, (owner, attribute) in PARTS.items()}
+
+    def timed(part, function):
+        def call(*args, **kwargs):
+            start = clock()
+            out = function(*args, **kwargs)
+            record[part].append(clock() - start)
+            return out
+        return call
+
+    for part, (owner, attribute) in PARTS.items():
+        setattr(owner, attribute, timed(part, originals[part]))
+    try:
+        yield
+    finally:
+        for part, (owner, attribute) in PARTS.items():
+            setattr(owner, attribute, originals[part])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n-agents", type=int, default=3)
@@ -269,9 +401,31 @@ def main() -> None:
     parser.add_argument("--lr", type=float, default=0.01)
     parser.add_argument("--max-force", type=float, default=1.0)
     parser.add_argument("--output", type=Path, default=RESULTS)
+    parser.add_argument("--pieces", action="store_true",
+                        help="time the batched round with each hand-written piece replaced by its autograd form")
     args = parser.parse_args()
 
     n, obs_dim, act_dim = args.n_agents, args.obs_dim, 2
+    if args.pieces:
+        torch.set_num_threads(args.threads[0])
+        print("| Adam | sampling | piece replaced | round (ms) | x shipped | critic gradients | actor gradients "
+              "| optimizer steps (each x shipped) |")
+        print("|---|---|---|---|---|---|---|---|")
+        rows = []
+        for adam in args.adam:
+            for mode in args.sampling:
+                rows.append(row := measure_pieces(args, n, obs_dim, act_dim, mode, adam))
+                shipped = row["shipped_parts_ms"]
+                print(f"| {adam} | {mode} | none (shipped) | {row['shipped_ms']:.2f} | 1 | "
+                      + " | ".join(f"{shipped[p]:.2f} ms" for p in PARTS) + " |")
+                for piece in PIECES:
+                    ratios = row[f"{piece}_parts_ratio"]
+                    print(f"| | | {piece} | {row[f'{piece}_ms']:.2f} | {row[f'{piece}_ratio']:.3f}x | "
+                          + " | ".join(f"{ratios[p]:.3f}x" for p in PARTS) + " |")
+        if args.output != RESULTS:
+            args.output.write_text(json.dumps({"benchmark": "batched_update_pieces", "torch": torch.__version__,
+                                               "results": rows}, indent=2) + "\n")
+        return
     rows = []
     for threads in args.threads:
         torch.set_num_threads(threads)
