@@ -9,3 +9,4 @@ model:
   set_encoder: {}
 algorithm:
   parameter_sharing: true  # one set of weights for all robots is what makes the networks N-agnostic
+  update_mode: sequential  # the batched update stacks separate per-robot networks; a shared one steps N times a round

@@ -71,10 +71,12 @@ class MADDPGConfig:
     actor_regularization: float = 0.01
     sample_per_agent: bool = True  # Algorithm 1: each robot draws its own sample (and updates its priorities)
     parameter_sharing: bool = False  # the paper's future work; off
-    # (ours) "sequential" is Algorithm 1 as written (robot i samples, updates its priorities, steps, then robot i+1);
-    # "batched" steps the N robots in one stacked pass, same math, but draws all N samples before the N priority
-    # updates: ~1.2x faster per round on CPU. Sequential stays the default, the recipe of the shipped policies
-    update_mode: str = "sequential"
+    # (ours) "batched" steps the N robots in one stacked pass: the same per-robot loss (objectives/functional.py),
+    # clipping and Adam steps as "sequential", but all N samples are drawn before the N priority updates (why that
+    # does not matter: docs/replay.md); update rounds 1.3x faster on CPU. "sequential" is Algorithm 1 as written (robot
+    # i samples, updates its priorities, steps, then robot i+1), the recipe of the shipped policies, and the only mode
+    # with parameter_sharing (model=deepsets sets it)
+    update_mode: str = "batched"
     noise: NoiseConfig = field(default_factory=NoiseConfig)  # (ours) the exploration noise of the collection
 
     def validate(self, prefix: str = "") -> MADDPGConfig:
