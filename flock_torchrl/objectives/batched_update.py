@@ -194,10 +194,9 @@ class BatchedMADDPGUpdate:
         a round here), one batch at a time: all batches in one product would hold ``N²K`` hidden rows, past what a
         CPU core's cache keeps, for no fewer operations (not faster, measured).
         """
-        shape = (next_observation.shape[1], next_observation.shape[0], next_observation.shape[2])
-        inputs = self._workspace.buffer("target_actor_input", shape, next_observation)
-        inputs.copy_(next_observation.transpose(0, 1))  # bmm reads a contiguous copy; this one is reused
-        param, _ = self.actor_mlp.forward(inputs, actors, workspace=self._workspace, name="target_actor")
+        # agent n's rows [K, obs] of the batch, a strided view that the batched product reads as it is
+        param, _ = self.actor_mlp.forward(next_observation.transpose(0, 1), actors, workspace=self._workspace,
+                                          name="target_actor")
         return self.actor.squash(param.transpose(0, 1))
 
     def _actor_loss(self, data: dict, params: list[torch.Tensor]) -> torch.Tensor:
