@@ -27,6 +27,10 @@ VERSION = 2
 # Keys whose default changed since a format version, with the value that version's checkpoints were trained with
 # when their config lacks the key. Version 1 predates obstacle_order and always had the index layout.
 V1_ENV_DEFAULTS = {"obstacle_order": "index"}
+# Algorithm keys whose default changed since they were added, with the value every earlier run trained with:
+# a config without the key (a checkpoint from before it) gets that value, whatever its format version, so that it
+# resumes (and reproduces) as it ran. update_mode: batched became the default in format version 2's lifetime.
+ALGORITHM_DEFAULTS_BEFORE = {"update_mode": "sequential"}
 CHECKSUM_KEY = "checksum"  # {"algorithm": "sha256", "digest": hex} of everything else in the payload
 
 
@@ -143,20 +147,24 @@ def _check_digest(payload: dict[str, Any], path: Path) -> None:
 
 
 def migrate(payload: dict[str, Any]) -> dict[str, Any]:
-    """A format-version-1 payload brought to the current version; other versions are returned as they are.
+    """A payload brought to the current format; ``payload`` itself is not modified.
 
-    Version 1 configs may lack keys whose default has changed since (``V1_ENV_DEFAULTS``): they are filled with
-    the value that version ran with, so that the policy flies in the env it was trained in, and the rank sampler's
-    ``exact: false`` (a flag that ``rerank_every`` alone now expresses) is dropped. ``payload`` itself is not
-    modified.
+    Configs may lack keys whose default has changed since: version 1's env keys (``V1_ENV_DEFAULTS``) and, in any
+    version, the algorithm keys of ``ALGORITHM_DEFAULTS_BEFORE`` are filled with the value the run had, so that the
+    policy flies in the env it was trained in and a resume continues the same run. Version 1's rank-sampler flag
+    ``exact: false`` (which ``rerank_every`` alone now expresses) is dropped.
 
     Examples:
         >>> migrate({"version": 1, "config": {"env": {"scenario": "static"}}})["config"]["env"]["obstacle_order"]
         'index'
+        >>> migrate({"version": 2, "config": {"algorithm": {"name": "maddpg"}}})["config"]["algorithm"]["update_mode"]
+        'sequential'
     """
-    if payload.get("version") != 1:
-        return payload
     config = dict(payload.get("config") or {})
+    if "algorithm" in config:
+        config["algorithm"] = {**ALGORITHM_DEFAULTS_BEFORE, **dict(config["algorithm"])}
+    if payload.get("version") != 1:
+        return {**payload, "config": config} if "config" in payload else payload
     if "env" in config:
         config["env"] = {**V1_ENV_DEFAULTS, **dict(config["env"])}
     sampler = dict((config.get("replay") or {}).get("sampler") or {})

@@ -73,7 +73,7 @@ def recorded_command(checkpoint: str | Path) -> str | None:
     Examples:
         >>> from flock_torchrl.evaluation import resolve_checkpoint
         >>> recorded_command(resolve_checkpoint("pretrained:free_per_maddpg"))
-        'flock-train algorithm=per_maddpg env=free seed=1 train.episodes=20000'
+        'flock-train algorithm=per_maddpg env=free seed=1 train.episodes=20000 algorithm.update_mode=sequential'
         >>> recorded_command("runs/nowhere/checkpoints/last.pt") is None
         True
     """
@@ -209,7 +209,7 @@ def export_policy(source: str | Path, destination: str | Path, command: str | No
         >>> with tempfile.TemporaryDirectory() as d:
         ...     path = export_policy(resolve_checkpoint("pretrained:free_per_maddpg"), Path(d) / "free.pt")
         ...     path.with_suffix(".yaml").read_text().splitlines()[1]
-        '# command: flock-train algorithm=per_maddpg env=free seed=1 train.episodes=20000'
+        '# command: flock-train algorithm=per_maddpg env=free seed=1 train.episodes=20000 algorithm.update_mode=sequential'
     """
     destination = Path(destination)
     command = recorded_command(source) if command is None else one_line_command(command)
