@@ -15,6 +15,7 @@ from torch import nn
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import ValueEstimators
 
+from flock_torchrl.config.maddpg import MADDPGConfig
 from flock_torchrl.objectives.functional import actor_loss, critic_loss, td_target, with_own_action
 from flock_torchrl.objectives.maddpg_networks import (
     AgentwiseNetworks,
@@ -98,8 +99,9 @@ class MADDPGLoss(LossModule):
 
     Keyword Args:
         gamma: discount factor (0.95 in the paper and openai/maddpg).
-        actor_regularization: coefficient of ``mean(param²)`` in the actor loss (1e-3 in openai/maddpg;
-            0 disables it, as it must be for an actor that writes no ``param``).
+        actor_regularization: coefficient of ``mean(param²)`` in the actor loss; the default is the trainer's
+            (:class:`~flock_torchrl.config.MADDPGConfig`: 10x openai/maddpg's 1e-3, which let tanh saturate); 0
+            disables it, as it must be for an actor that writes no ``param``.
         use_prioritized_weights: ``"auto"`` or ``True``: weight the critic loss by
             ``tensordict[priority_weight]`` when present; ``False``: ignore it.
         n_agents: number of agents; by default read from the networks' submodules (``MultiAgentMLP``,
@@ -224,8 +226,8 @@ class MADDPGLoss(LossModule):
         actor_network: TensorDictModuleBase,
         value_network: TensorDictModuleBase,
         *,
-        gamma: float = 0.95,
-        actor_regularization: float = 1e-3,
+        gamma: float = MADDPGConfig.gamma,
+        actor_regularization: float = MADDPGConfig.actor_regularization,
         use_prioritized_weights: bool | str = "auto",
         n_agents: int | None = None,
     ) -> None:

@@ -8,6 +8,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from flock_torchrl.config.maddpg import MADDPGConfig
 from flock_torchrl.objectives.maddpg import MADDPGLoss
 
 __all__ = ["MADDPGOptimizers"]
@@ -53,9 +54,9 @@ class MADDPGOptimizers:
         self,
         loss: MADDPGLoss,
         *,
-        actor_lr: float = 0.01,
-        critic_lr: float = 0.01,
-        max_grad_norm: float | None = 0.5,
+        actor_lr: float = MADDPGConfig.actor_lr,
+        critic_lr: float = MADDPGConfig.critic_lr,
+        max_grad_norm: float | None = MADDPGConfig.max_grad_norm,
         optimizer_class: type[torch.optim.Optimizer] = torch.optim.Adam,
         **optimizer_kwargs: Any,
     ) -> None:

@@ -237,9 +237,16 @@ def test_actor_regularizer_is_mean_squared_pre_activation() -> None:
     torch.testing.assert_close(difference, 0.1 * param.square().mean())
 
 
-def test_default_regularizer_is_openai_maddpg_value() -> None:
+def test_a_loss_built_by_hand_is_the_trainers_loss() -> None:
+    from flock_torchrl.build import make_env, make_loss as build_loss
+    from flock_torchrl.hydra_app import compose
+
+    cfg = compose([])
+    trainers = build_loss(cfg, make_env(cfg.env, num_envs=1, seed=0, device="cpu"))
     actor = make_maddpg_actor(Bounded(-1.0, 1.0, shape=(2, ACT)), OBS)
-    assert MADDPGLoss(actor, make_maddpg_critic(2, OBS, ACT)).actor_regularization == 1e-3
+    by_hand = MADDPGLoss(actor, make_maddpg_critic(2, OBS, ACT))
+    assert by_hand.actor_regularization == trainers.actor_regularization == cfg.algorithm.actor_regularization
+    assert by_hand.gamma == trainers.gamma == cfg.algorithm.gamma
 
 
 # ----------------------------------------------------------------------------- forward (shared sample)
@@ -278,9 +285,17 @@ def test_td_error_works_with_the_replay_buffer_update() -> None:
     rb.extend(make_batch(n=2, k=32))
     sample = rb.sample()
     loss(sample)
+    assert sample["td_error"].shape[0] == 8 and bool((sample["td_error"] >= 0).all())
     rb.update_tensordict_priority(sample)  # reduces [K, N] over agents
-    loss.value_loss(sample, 0)  # per-agent path: priorities via update_priority
-    rb.update_priority(sample["index"], loss.value_loss(sample, 0)[1])
+    abs_td_error = loss.value_loss(sample, 0)[1]  # per-agent path: priorities via update_priority
+    assert abs_td_error.shape == (8,) and bool((abs_td_error >= 0).all())
+    rb.update_priority(sample["index"], abs_td_error)
+    # the priorities took: a transition given a huge |δ| (the rest of the batch ~0) is drawn in nearly every sample
+    big = torch.zeros(8)
+    big[0] = 1e6
+    rb.update_priority(sample["index"], big)
+    drawn = torch.cat([rb.sample()["index"] for _ in range(20)])
+    assert (drawn == sample["index"][0]).float().mean() > 0.9
 
 
 def test_batch_dims_beyond_one_are_supported() -> None:
