@@ -81,8 +81,9 @@ def writable_output_dir(cfg: DictConfig) -> Path:
         with tempfile.TemporaryFile(dir=out_dir):
             pass
     except OSError as error:
+        reason = "it is a file" if out_dir.is_file() else error.strerror
         raise ValueError(
-            f"config key eval.output_dir={str(out_dir)!r} is not a writable directory ({error.strerror}): "
+            f"config key eval.output_dir={str(out_dir)!r} is not a writable directory ({reason}): "
             "pick another eval.output_dir"
         ) from None
     return out_dir

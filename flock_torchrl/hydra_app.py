@@ -83,8 +83,8 @@ def ensure_run_dir(run_dir: str) -> None:
     try:
         Path(run_dir).mkdir(parents=True, exist_ok=True)
     except OSError as error:
-        print(f"error: cannot create run directory {run_dir!r} (hydra.run.dir): {error.strerror or error}",
-              file=sys.stderr)
+        reason = "it is a file, not a directory" if Path(run_dir).is_file() else (error.strerror or error)
+        print(f"error: cannot create run directory {run_dir!r} (hydra.run.dir): {reason}", file=sys.stderr)
         raise SystemExit(2) from None
 
 

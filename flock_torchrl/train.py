@@ -149,7 +149,8 @@ def _claim(run_dir: str | Path, fresh: bool) -> None:
     except (RunDirInUseError, RunDirHoldsRunError) as error:
         _fail(str(error))
     except OSError as error:
-        _fail(f"cannot write run directory {str(run_dir)!r}: {error.strerror or error}")
+        reason = "it is a file, not a directory" if Path(run_dir).is_file() else (error.strerror or error)
+        _fail(f"cannot write run directory {str(run_dir)!r}: {reason}")
 
 
 def _claimed_run_dir(resume: str | None, default: str) -> str:

@@ -56,6 +56,12 @@ def test_run_dir_under_a_file_is_one_line(tmp_path, capsys):
     assert line == f"error: cannot write run directory {str(run_dir)!r}: Not a directory"
 
 
+def test_a_run_dir_that_is_a_file_is_named_so(tmp_path, capsys):
+    (tmp_path / "file").write_text("")
+    line = _one_line_error(capsys, lambda: _claim(tmp_path / "file", fresh=True))
+    assert line == f"error: cannot write run directory {str(tmp_path / 'file')!r}: it is a file, not a directory"
+
+
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a chmod 555 directory")
 def test_read_only_run_dir_is_one_line(tmp_path, capsys):
     read_only = tmp_path / "ro"
