@@ -47,7 +47,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from flock_torchrl.files import WriteFailedError, write_text_atomically
-from flock_torchrl.report import fail, non_negative_int, one_line, positive_int, show_warnings
+from flock_torchrl.cli import fail, non_negative_int, one_line, positive_int, show_warnings
 from flock_torchrl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
 logger = logging.getLogger(__name__)

@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -54,3 +55,13 @@ def tensorboard_scalars(run_dir):
     events.Reload()
     return {tag: [(e.step, e.value) for e in events.Scalars(tag)]
             for tag in events.Tags()["scalars"] if not tag.startswith("perf/")}
+
+
+def one_line_error(capsys, main, argv: list[str]) -> str:
+    """``main(argv)`` exits with status 2 after one line on stderr, ``error: ...``; returns that line."""
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    assert stop.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), lines
+    return lines[0]

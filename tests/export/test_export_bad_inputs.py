@@ -13,7 +13,7 @@ from flock_torchrl.evaluation import resolve_checkpoint
 from flock_torchrl.export import main
 from flock_torchrl import checkpoint
 from flock_torchrl.checkpoint import load_checkpoint, save_checkpoint
-from tests.helpers import run_cli
+from tests.helpers import one_line_error, run_cli
 
 SHIPPED = resolve_checkpoint("pretrained:free_maddpg")
 OTHER = resolve_checkpoint("pretrained:free_per_maddpg")
@@ -32,12 +32,7 @@ def _training_run(root: Path, name: str = "run") -> Path:
 
 
 def _one_line_error(capsys, argv: list[str]) -> str:
-    with pytest.raises(SystemExit) as stop:
-        main(argv)
-    assert stop.value.code == 2
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), lines
-    return lines[0]
+    return one_line_error(capsys, main, argv)
 
 
 def _argparse_error(capsys, argv: list[str]) -> str:

@@ -9,7 +9,7 @@ from torch.utils.tensorboard import SummaryWriter
 
 import flock_torchrl.files as files
 from flock_torchrl.report import main
-from tests.helpers import run_cli
+from tests.helpers import one_line_error, run_cli
 
 QUICK = ["--eval-episodes", "0"]  # the runs' own last evaluation: no episodes flown
 
@@ -32,12 +32,7 @@ def _run(root: Path, name: str, seed: int = 0, config: str | None = None, events
 
 
 def _one_line_error(capsys, argv: list[str]) -> str:
-    with pytest.raises(SystemExit) as stop:
-        main(argv)
-    assert stop.value.code == 2
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), lines
-    return lines[0]
+    return one_line_error(capsys, main, argv)
 
 
 def _warnings(caplog) -> list[str]:
