@@ -161,10 +161,12 @@ def migrate(payload: dict[str, Any]) -> dict[str, Any]:
         'sequential'
     """
     config = dict(payload.get("config") or {})
-    if "algorithm" in config:
-        config["algorithm"] = {**ALGORITHM_DEFAULTS_BEFORE, **dict(config["algorithm"])}
+    algorithm = config.get("algorithm")
+    missing = algorithm is not None and any(key not in algorithm for key in ALGORITHM_DEFAULTS_BEFORE)
+    if missing:
+        config["algorithm"] = {**ALGORITHM_DEFAULTS_BEFORE, **dict(algorithm)}
     if payload.get("version") != 1:
-        return {**payload, "config": config} if "config" in payload else payload
+        return {**payload, "config": config} if missing else payload  # a current payload comes back as it is
     if "env" in config:
         config["env"] = {**V1_ENV_DEFAULTS, **dict(config["env"])}
     sampler = dict((config.get("replay") or {}).get("sampler") or {})
