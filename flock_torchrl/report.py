@@ -244,7 +244,6 @@ def scenario_figure(scenario: str, runs: list[Run], window: int) -> Figure:
         'success'
     """
     from matplotlib.figure import Figure
-    from matplotlib.ticker import MaxNLocator
 
     fig = Figure(figsize=(13, 7), layout="constrained")
     axes = fig.subplots(2, 3)
@@ -259,14 +258,23 @@ def scenario_figure(scenario: str, runs: list[Run], window: int) -> Figure:
             (line,) = ax.plot(grid, value, label=f"{algorithm} (n={len(curves)})")
             ax.fill_between(grid, low, high, color=line.get_color(), alpha=0.25, linewidth=0)
         ax.set_title(label)
-        ax.set_xlabel("episode")
-        ax.xaxis.set_major_locator(MaxNLocator(5))
-        ax.grid(alpha=0.3)
+    _finish_axes(axes)
+    fig.suptitle(f"scenario: {scenario} (line: IQM over seeds, {BAND}; moving average {window})")
+    return fig
+
+
+def _finish_axes(axes: np.ndarray) -> None:
+    """Episode x-axes with grids on every visible panel, and one legend on the first panel that has lines."""
+    from matplotlib.ticker import MaxNLocator
+
+    for ax in axes.ravel():
+        if ax.axison:
+            ax.set_xlabel("episode")
+            ax.xaxis.set_major_locator(MaxNLocator(5))
+            ax.grid(alpha=0.3)
     drawn = [ax for ax in axes.ravel() if ax.lines]
     if drawn:
         drawn[0].legend(title=LEGEND, title_fontsize="small")
-    fig.suptitle(f"scenario: {scenario} (line: IQM over seeds, {BAND}; moving average {window})")
-    return fig
 
 
 def plot_scenario(scenario: str, runs: list[Run], out_dir: Path, window: int) -> Path:
@@ -296,7 +304,6 @@ def sample_efficiency_figure(runs: list[Run]) -> Figure:
         ['free: eval success', 'free: eval return']
     """
     from matplotlib.figure import Figure
-    from matplotlib.ticker import MaxNLocator
 
     from flock_torchrl.metrics.aggregate import iqm_curve
 
@@ -333,14 +340,7 @@ def sample_efficiency_figure(runs: list[Run]) -> Figure:
                 draw(ax, grid, curve, algorithm, sum(map(len, by_scenario)))
         ax.set_title("all scenarios: eval success\n(bootstrap stratified by scenario)")
         axes[1, -1].set_axis_off()
-    for ax in axes.ravel():
-        if ax.axison:
-            ax.set_xlabel("episode")
-            ax.xaxis.set_major_locator(MaxNLocator(5))
-            ax.grid(alpha=0.3)
-    drawn = [ax for ax in axes.ravel() if ax.lines]
-    if drawn:
-        drawn[0].legend(title=LEGEND, title_fontsize="small")
+    _finish_axes(axes)
     fig.suptitle("sample efficiency: IQM over seeds of the in-training evaluations\n"
                  f"({BAND}; no smoothing)", fontsize="medium")
     return fig
