@@ -1,5 +1,7 @@
 import os
+import random
 
+import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
@@ -11,8 +13,12 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 
 @pytest.fixture(autouse=True)
-def _deterministic_torch():
+def _deterministic_rngs():
+    # TorchRL's PrioritizedSampler draws its CPU sample masses with np.random, so torch's seed alone leaves a
+    # sampler test to the order xdist runs it in.
     torch.manual_seed(0)
+    np.random.seed(0)
+    random.seed(0)
     yield
 
 

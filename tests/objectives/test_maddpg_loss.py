@@ -277,6 +277,7 @@ def test_forward_sums_agent_losses_and_writes_td_error_per_agent() -> None:
 def test_td_error_works_with_the_replay_buffer_update() -> None:
     from torchrl.data import LazyTensorStorage, PrioritizedSampler, TensorDictReplayBuffer
 
+    torch.manual_seed(0)
     loss = make_loss(n=2)
     rb = TensorDictReplayBuffer(
         storage=LazyTensorStorage(32), sampler=PrioritizedSampler(32, alpha=0.7, beta=0.5), priority_key="td_error",
@@ -290,12 +291,15 @@ def test_td_error_works_with_the_replay_buffer_update() -> None:
     abs_td_error = loss.value_loss(sample, 0)[1]  # per-agent path: priorities via update_priority
     assert abs_td_error.shape == (8,) and bool((abs_td_error >= 0).all())
     rb.update_priority(sample["index"], abs_td_error)
-    # the priorities took: a transition given a huge |δ| (the rest of the batch ~0) is drawn in nearly every sample
-    big = torch.zeros(8)
+    # the priorities took: a transition given a huge |δ| (the rest of the batch ~0) is drawn in nearly every sample.
+    # The batch is drawn with replacement, so the update goes through its distinct indices: a repeated index given
+    # 0 after 1e6 would overwrite it.
+    distinct = sample["index"].unique()
+    big = torch.zeros(distinct.numel())
     big[0] = 1e6
-    rb.update_priority(sample["index"], big)
+    rb.update_priority(distinct, big)
     drawn = torch.cat([rb.sample()["index"] for _ in range(20)])
-    assert (drawn == sample["index"][0]).float().mean() > 0.9
+    assert (drawn == distinct[0]).float().mean() > 0.9
 
 
 def test_batch_dims_beyond_one_are_supported() -> None:
