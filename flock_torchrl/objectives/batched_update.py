@@ -28,7 +28,6 @@ from typing import NamedTuple
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.utils import unravel_key
 from torch import nn
 
 from flock_torchrl.modules.actors import TanhBoundedActor
@@ -125,14 +124,10 @@ class BatchedMADDPGUpdate:
         self.actor_mlp = StackedMLP(list(actor.mlp.network(0)))
         self.critic_mlp = StackedMLP(list(critic.mlp.network(0)))
         self._workspace = Workspace()  # the round's intermediate tensors, reused from round to round
-        keys = loss.tensor_keys
+        keys = loss.loss_keys
         self._keys = {
-            "observation": unravel_key(keys.observation),
-            "action": unravel_key(keys.action),
-            "next_observation": unravel_key(("next", keys.observation)),
-            "reward": unravel_key(("next", keys.reward)),
-            "terminated": unravel_key(("next", keys.terminated)),
-            "priority_weight": unravel_key(keys.priority_weight),
+            "observation": keys.observation, "action": keys.action, "next_observation": keys.next_observation,
+            "reward": keys.next_reward, "terminated": keys.next_terminated, "priority_weight": keys.priority_weight,
         }
 
     def step(self, batches: Sequence[TensorDictBase] | TensorDictBase) -> RoundResult:
@@ -175,7 +170,7 @@ class BatchedMADDPGUpdate:
     def _td_target(self, data: dict) -> torch.Tensor:
         """Eq. (6) for agent ``i`` on batch ``i``: ``[N, K, 1]``."""
         next_observation = data["next_observation"]  # [N(batch), K, N(agent), obs], or [K, N, obs] when shared
-        targets = self.loss._agent_nets.target_params()
+        targets = self.loss.agent_target_params()
         actors = self._stacked("target_actor", targets["actor"])
         if data["shared"]:
             next_action = self._target_actions(next_observation, actors)

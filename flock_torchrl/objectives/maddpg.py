@@ -19,6 +19,7 @@ from flock_torchrl.config.maddpg import MADDPGConfig
 from flock_torchrl.objectives.functional import actor_loss, critic_loss, td_target, with_own_action
 from flock_torchrl.objectives.maddpg_networks import (
     AgentwiseNetworks,
+    LossKeys,
     SetNetworks,
     TensorDictNetworks,
     find_n_agents,
@@ -255,7 +256,9 @@ class MADDPGLoss(LossModule):
         self.actor_network_params.to_module(self.actor_network)
         self.value_network_params.to_module(self.value_network)
         # a plain attribute (not a submodule): the parameters it reaches are already owned by the *_params above
-        self.__dict__["_agent_nets"] = _evaluator(self, actor_network, value_network, project, n_agents)
+        self.__dict__["_agent_nets"] = _evaluator(
+            self, LossKeys.from_tensor_keys(self.tensor_keys), actor_network, value_network, project, n_agents
+        )
         self._in_keys = None
         self._set_derived_keys()
 
@@ -274,22 +277,20 @@ class MADDPGLoss(LossModule):
         self._set_derived_keys()
 
     def _set_derived_keys(self) -> None:
-        keys = self.tensor_keys
-        self._key_observation = unravel_key(keys.observation)
-        self._key_action = unravel_key(keys.action)
-        self._key_next_observation = unravel_key(("next", keys.observation))
-        self._key_next_reward = unravel_key(("next", keys.reward))
-        self._key_next_terminated = unravel_key(("next", keys.terminated))
-        self._key_priority = unravel_key(keys.priority)
-        self._key_priority_weight = unravel_key(keys.priority_weight)
-        self._key_value = unravel_key(keys.state_action_value)
-        self._key_param = unravel_key(keys.param)
+        # one keys object, shared with the evaluator, rebuilt on every set_keys
+        self._keys = self._agent_nets.keys = LossKeys.from_tensor_keys(self.tensor_keys)
         network_keys = self._agent_nets.network_in_keys()
-        next_keys = [unravel_key(("next", key)) for key in network_keys if key != self._key_action]
-        in_keys = [*network_keys, *next_keys, self._key_next_reward, self._key_next_terminated]
+        keys = self._keys
+        next_keys = [unravel_key(("next", key)) for key in network_keys if key != keys.action]
+        in_keys = [*network_keys, *next_keys, keys.next_reward, keys.next_terminated]
         if self.use_prioritized_weights:
-            in_keys.append(self._key_priority_weight)
+            in_keys.append(keys.priority_weight)
         self._in_keys = in_keys
+
+    @property
+    def loss_keys(self) -> LossKeys:
+        """The loss's tensordict keys, unravelled (next-step keys under ``"next"``); rebuilt by ``set_keys``."""
+        return self._keys
 
     @property
     def in_keys(self) -> list[NestedKey]:
@@ -332,6 +333,18 @@ class MADDPGLoss(LossModule):
         self._check_agent(agent)
         return self._agent_nets.critic_params(agent)
 
+    def agent_target_params(self) -> dict[str, list[list[torch.Tensor]]]:
+        """Each agent's target tensors, ``{"actor": [agent][position], "critic": ...}``, in the order of
+        :meth:`actor_params` / :meth:`critic_params`: the project's per-agent networks only.
+
+        Raises:
+            TypeError: for other networks, whose agents share (slices of) tensors.
+        """
+        if not self.uses_agentwise_networks:
+            raise TypeError("agent_target_params needs the project's per-agent networks (TanhBoundedActor and "
+                            "CentralizedCritic); other networks' agents share tensors")
+        return self._agent_nets.target_params()
+
     # ---------------------------------------------------------------- losses
     def target_next_action(self, tensordict: TensorDictBase) -> torch.Tensor:
         """Target actions ``μ'_j(o'_j)`` of all agents, ``[*B, N, action_dim]``, without gradient."""
@@ -363,8 +376,8 @@ class MADDPGLoss(LossModule):
         self, tensordict: TensorDictBase, agent: int, next_action: torch.Tensor | None
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         nets = self._agent_nets
-        reward = tensordict.get(self._key_next_reward)[..., agent, :]
-        terminated = tensordict.get(self._key_next_terminated)
+        reward = tensordict.get(self._keys.next_reward)[..., agent, :]
+        terminated = tensordict.get(self._keys.next_terminated)
         if terminated.dtype != torch.bool:
             terminated = terminated.bool()
         if terminated.ndim == reward.ndim + 1:  # per-agent flags [*B, N, 1]
@@ -373,7 +386,7 @@ class MADDPGLoss(LossModule):
             if next_action is None:
                 next_action = nets.target_next_action(tensordict)
             target = td_target(reward, nets.target_value(tensordict, next_action, agent), terminated, self.gamma)
-        q = nets.value(tensordict, tensordict.get(self._key_action), agent)
+        q = nets.value(tensordict, tensordict.get(self._keys.action), agent)
         loss, abs_td_error = critic_loss(q, target, self._priority_weight(tensordict, q.shape[:-1], q.dtype))
         return loss, abs_td_error, q.detach(), target
 
@@ -384,12 +397,12 @@ class MADDPGLoss(LossModule):
 
     def _actor_loss(self, tensordict: TensorDictBase, agent: int) -> torch.Tensor:
         nets = self._agent_nets
-        action = tensordict.get(self._key_action).detach()
+        action = tensordict.get(self._keys.action).detach()
         policy_action, param = nets.policy_action(tensordict, agent)
         if self.actor_regularization and param is None:
             raise KeyError(
                 f"actor_regularization={self.actor_regularization} squares the actor's pre-squash output, but "
-                f"actor_network writes no {self._key_param!r}; set_keys(param=...) or actor_regularization=0"
+                f"actor_network writes no {self._keys.param!r}; set_keys(param=...) or actor_regularization=0"
             )
         own = torch.arange(self.n_agents, device=action.device).eq(agent).unsqueeze(-1)  # agent's one-hot [N, 1]
         q = nets.value(tensordict, with_own_action(action, policy_action, own), agent, detach_params=True)
@@ -412,7 +425,7 @@ class MADDPGLoss(LossModule):
             preds.append(pred)
             targets.append(target)
             actor_losses.append(self._actor_loss(tensordict, agent))
-        tensordict.set(self._key_priority, torch.stack(abs_td_errors, dim=-1))
+        tensordict.set(self._keys.priority, torch.stack(abs_td_errors, dim=-1))
         value_losses, actor_losses = torch.stack(value_losses), torch.stack(actor_losses)
         return TensorDict(
             {
@@ -433,14 +446,14 @@ class MADDPGLoss(LossModule):
         """The batch's importance weights of ``shape`` ``[*B]``, ``None`` when unweighted."""
         if not self.use_prioritized_weights:
             return None
-        weight = tensordict.get(self._key_priority_weight, None)
+        weight = tensordict.get(self._keys.priority_weight, None)
         if weight is None:
             if self.use_prioritized_weights is True:
-                raise KeyError(f"use_prioritized_weights=True but the batch has no {self._key_priority_weight!r}")
+                raise KeyError(f"use_prioritized_weights=True but the batch has no {self._keys.priority_weight!r}")
             return None
         if weight.numel() != shape.numel():
             raise ValueError(
-                f"{self._key_priority_weight!r} must hold one weight per transition, shape {tuple(shape)}, "
+                f"{self._keys.priority_weight!r} must hold one weight per transition, shape {tuple(shape)}, "
                 f"got {tuple(weight.shape)}"
             )
         return weight.reshape(shape).to(dtype)
@@ -469,15 +482,23 @@ class MADDPGLoss(LossModule):
         self._erase_cache()
         return out
 
+    def _erase_cache(self) -> None:
+        # LossModule calls this on .to() / dtype casts; the evaluator's per-agent target lists go with its own
+        super()._erase_cache()
+        evaluator = self.__dict__.get("_agent_nets")
+        if evaluator is not None:
+            evaluator.clear_cache()
+
 
 def _evaluator(
-    loss: MADDPGLoss, actor_network: nn.Module, value_network: nn.Module, project: tuple | None, n_agents: int
+    loss: MADDPGLoss, keys: LossKeys, actor_network: nn.Module, value_network: nn.Module, project: tuple | None,
+    n_agents: int,
 ) -> AgentwiseNetworks | SetNetworks | TensorDictNetworks:
     """The fastest evaluator that fits the networks: per-agent MLPs, shared set networks, or any TensorDictModule."""
     if project is not None:
-        return AgentwiseNetworks(loss, *project)
+        return AgentwiseNetworks(loss, keys, *project)
     sets = project_set_modules(actor_network, value_network)
-    return SetNetworks(loss, *sets) if sets is not None else TensorDictNetworks(loss, n_agents)
+    return SetNetworks(loss, keys, *sets) if sets is not None else TensorDictNetworks(loss, keys, n_agents)
 
 
 def _resolve_n_agents(

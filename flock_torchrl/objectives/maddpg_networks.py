@@ -19,7 +19,8 @@ Both compute the same quantities; the loss (the math of eq. (5)-(7) and (11)) is
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
+from typing import Any, Protocol
 
 import torch
 from tensordict import TensorDictBase
@@ -32,13 +33,63 @@ from flock_torchrl.modules.actors import TanhBoundedActor
 from flock_torchrl.modules.critics import CentralizedCritic
 from flock_torchrl.modules.set_networks import DeepSetsActor, PooledCritic
 
-if TYPE_CHECKING:
-    from flock_torchrl.objectives.maddpg import MADDPGLoss
+__all__ = ["AgentwiseNetworks", "LossKeys", "NetworkParameters", "SetNetworks", "TensorDictNetworks",
+           "find_n_agents", "project_modules", "project_set_modules"]
 
-__all__ = ["AgentwiseNetworks", "SetNetworks", "TensorDictNetworks", "find_n_agents", "project_modules",
-           "project_set_modules"]
 
-_TARGET_CACHE = "_cache_agentwise_targets"  # LossModule erases "_cache*" attributes on .to() / dtype casts
+@dataclass(frozen=True)
+class LossKeys:
+    """The tensordict keys of one MADDPG loss, unravelled: what the loss and its evaluator read and write.
+
+    Built from a loss's ``tensor_keys`` (and rebuilt on every ``set_keys``), so an evaluator never reads the
+    loss's own attributes for them.
+
+    Examples:
+        >>> from types import SimpleNamespace
+        >>> names = SimpleNamespace(observation=("agents", "observation"), action=("agents", "action"),
+        ...     reward=("agents", "reward"), terminated="terminated", priority="td_error",
+        ...     priority_weight="priority_weight", state_action_value=("agents", "state_action_value"),
+        ...     param=("agents", "param"))
+        >>> LossKeys.from_tensor_keys(names).next_observation
+        ('next', 'agents', 'observation')
+    """
+
+    observation: NestedKey
+    next_observation: NestedKey
+    action: NestedKey
+    next_reward: NestedKey
+    next_terminated: NestedKey
+    priority: NestedKey
+    priority_weight: NestedKey
+    value: NestedKey
+    param: NestedKey
+
+    @classmethod
+    def from_tensor_keys(cls, keys: Any) -> LossKeys:
+        """The keys of a loss whose ``tensor_keys`` are ``keys`` (next-step keys are read under ``"next"``)."""
+        return cls(
+            observation=unravel_key(keys.observation),
+            next_observation=unravel_key(("next", keys.observation)),
+            action=unravel_key(keys.action),
+            next_reward=unravel_key(("next", keys.reward)),
+            next_terminated=unravel_key(("next", keys.terminated)),
+            priority=unravel_key(keys.priority),
+            priority_weight=unravel_key(keys.priority_weight),
+            value=unravel_key(keys.state_action_value),
+            param=unravel_key(keys.param),
+        )
+
+
+class NetworkParameters(Protocol):
+    """What an evaluator needs from the module that owns the networks' parameters (a TorchRL ``LossModule``
+    after ``convert_to_functional(..., create_target_params=True)`` of an actor and a value network)."""
+
+    actor_network: TensorDictModuleBase
+    value_network: TensorDictModuleBase
+    actor_network_params: TensorDictBase
+    value_network_params: TensorDictBase
+    target_actor_network_params: TensorDictBase
+    target_value_network_params: TensorDictBase
 
 
 def project_modules(
@@ -106,18 +157,22 @@ class AgentwiseNetworks:
     agent's network, not ``N``.
 
     Args:
-        loss: the loss that owns the parameters (online and target) and the tensordict keys.
-        actor: the loss's actor module. critic: the loss's critic module.
+        owner: the module that owns the parameters (online and target), the loss.
+        keys: the loss's tensordict keys.
+        actor: the owner's actor module. critic: the owner's critic module.
     """
 
-    def __init__(self, loss: MADDPGLoss, actor: TanhBoundedActor, critic: CentralizedCritic) -> None:
+    def __init__(
+        self, owner: NetworkParameters, keys: LossKeys, actor: TanhBoundedActor, critic: CentralizedCritic
+    ) -> None:
         if actor.n_agents != critic.n_agents or actor.action_dim != critic.action_dim:
             raise ValueError(
                 f"actor ({actor.n_agents} agents, action_dim {actor.action_dim}) and critic ({critic.n_agents} "
                 f"agents, action_dim {critic.action_dim}) disagree"
             )
-        self.loss, self.actor, self.critic = loss, actor, critic
+        self.owner, self.keys, self.actor, self.critic = owner, keys, actor, critic
         self.n_agents = actor.n_agents
+        self._target_cache: dict[str, list[list[torch.Tensor]]] | None = None
 
     def actor_params(self, agent: int) -> list[nn.Parameter]:
         """Agent ``agent``'s own actor tensors."""
@@ -129,28 +184,32 @@ class AgentwiseNetworks:
 
     def network_in_keys(self) -> list[NestedKey]:
         """The keys the networks read: the loss's observation and action keys."""
-        return [self.loss._key_observation, self.loss._key_action]
+        return [self.keys.observation, self.keys.action]
 
     def target_params(self) -> dict[str, list[list[torch.Tensor]]]:
         """Each agent's target tensors, ``{"actor": [agent][position], "critic": ...}``, in parameter order."""
         return self._targets()
 
+    def clear_cache(self) -> None:
+        """Forgets the per-agent target tensors; the owner calls it when its tensors may have been replaced
+        (``.to()``, dtype casts, ``load_state_dict(assign=True)``, copies)."""
+        self._target_cache = None
+
     def _targets(self) -> dict[str, list[list[torch.Tensor]]]:
-        """Per-agent target tensors, built once; the cache goes with every ``.to()`` / dtype cast of the loss."""
-        loss = self.loss
-        cache = loss.__dict__.get(_TARGET_CACHE)
-        if cache is None:
-            cache = loss.__dict__[_TARGET_CACHE] = {
-                "actor": _target_lists(loss.actor_network_params, loss.target_actor_network_params, self.actor_params,
-                                       self.n_agents),
-                "critic": _target_lists(loss.value_network_params, loss.target_value_network_params,
+        """Per-agent target tensors, built once until :meth:`clear_cache`."""
+        if self._target_cache is None:
+            owner = self.owner
+            self._target_cache = {
+                "actor": _target_lists(owner.actor_network_params, owner.target_actor_network_params,
+                                       self.actor_params, self.n_agents),
+                "critic": _target_lists(owner.value_network_params, owner.target_value_network_params,
                                         self.critic_params, self.n_agents),
             }
-        return cache
+        return self._target_cache
 
     def target_next_action(self, tensordict: TensorDictBase) -> torch.Tensor:
         """Every agent's target action at the next observation, ``[*B, N, action_dim]``, without gradient."""
-        next_observation = tensordict.get(self.loss._key_next_observation)
+        next_observation = tensordict.get(self.keys.next_observation)
         targets = self._targets()["actor"]
         with torch.no_grad():
             actions = [
@@ -160,7 +219,7 @@ class AgentwiseNetworks:
 
     def target_value(self, tensordict: TensorDictBase, next_action: torch.Tensor, agent: int) -> torch.Tensor:
         """Target ``Q'_agent`` at the next observations and ``next_action``, ``[*B, 1]`` (call under no_grad)."""
-        joint = self.critic.joint_input(tensordict.get(self.loss._key_next_observation), next_action)
+        joint = self.critic.joint_input(tensordict.get(self.keys.next_observation), next_action)
         return self.critic.agent_forward(joint, agent, self._targets()["critic"][agent])
 
     def value(
@@ -170,13 +229,13 @@ class AgentwiseNetworks:
 
         ``detach_params`` evaluates it with detached parameters (the gradient reaches ``action`` only).
         """
-        joint = self.critic.joint_input(tensordict.get(self.loss._key_observation), action)
+        joint = self.critic.joint_input(tensordict.get(self.keys.observation), action)
         params = [p.detach() for p in self.critic_params(agent)] if detach_params else None
         return self.critic.agent_forward(joint, agent, params)
 
     def policy_action(self, tensordict: TensorDictBase, agent: int) -> tuple[torch.Tensor, torch.Tensor]:
         """Agent ``agent``'s online action and pre-squash output, each ``[*B, action_dim]``."""
-        observation = tensordict.get(self.loss._key_observation)
+        observation = tensordict.get(self.keys.observation)
         return self.actor.agent_forward(observation[..., agent, :], agent)
 
 
@@ -190,52 +249,56 @@ class SetNetworks:
     Target and detached parameters are swapped in with ``TensorDictParams.to_module``.
 
     Args:
-        loss: the loss that owns the parameters (online and target) and the tensordict keys.
-        actor: the loss's set actor module. critic: the loss's pooled critic module.
+        owner: the module that owns the parameters (online and target), the loss.
+        keys: the loss's tensordict keys.
+        actor: the owner's set actor module. critic: the owner's pooled critic module.
     """
 
-    def __init__(self, loss: MADDPGLoss, actor: DeepSetsActor, critic: PooledCritic) -> None:
-        self.loss, self.actor, self.critic = loss, actor, critic
+    def __init__(self, owner: NetworkParameters, keys: LossKeys, actor: DeepSetsActor, critic: PooledCritic) -> None:
+        self.owner, self.keys, self.actor, self.critic = owner, keys, actor, critic
+
+    def clear_cache(self) -> None:
+        """Nothing is cached: the target parameters are swapped in on each call."""
 
     def actor_params(self, agent: int) -> list[nn.Parameter]:
         """Every parameter of the shared actor (the same list for every agent)."""
-        return _parameters(self.loss.actor_network_params)
+        return _parameters(self.owner.actor_network_params)
 
     def critic_params(self, agent: int) -> list[nn.Parameter]:
         """Every parameter of the shared critic (the same list for every agent)."""
-        return _parameters(self.loss.value_network_params)
+        return _parameters(self.owner.value_network_params)
 
     def network_in_keys(self) -> list[NestedKey]:
         """The keys the networks read: the loss's observation and action keys."""
-        return [self.loss._key_observation, self.loss._key_action]
+        return [self.keys.observation, self.keys.action]
 
     def target_next_action(self, tensordict: TensorDictBase) -> torch.Tensor:
         """Every agent's target action at the next observation, ``[*B, N, action_dim]``, without gradient."""
-        next_observation = tensordict.get(self.loss._key_next_observation)
-        with torch.no_grad(), self.loss.target_actor_network_params.to_module(self.loss.actor_network):
+        next_observation = tensordict.get(self.keys.next_observation)
+        with torch.no_grad(), self.owner.target_actor_network_params.to_module(self.owner.actor_network):
             # row by row: the same values as one pass, but each row's activations stay in cache (~2x faster on CPU)
             rows = [self.actor.agent_forward(next_observation, j)[0] for j in range(next_observation.shape[-2])]
         return torch.stack(rows, dim=-2)
 
     def target_value(self, tensordict: TensorDictBase, next_action: torch.Tensor, agent: int) -> torch.Tensor:
         """Target ``Q'_agent`` at the next observations and ``next_action``, ``[*B, 1]`` (call under no_grad)."""
-        next_observation = tensordict.get(self.loss._key_next_observation)
-        with self.loss.target_value_network_params.to_module(self.loss.value_network):
+        next_observation = tensordict.get(self.keys.next_observation)
+        with self.owner.target_value_network_params.to_module(self.owner.value_network):
             return self.critic.agent_forward(next_observation, next_action, agent)
 
     def value(
         self, tensordict: TensorDictBase, action: torch.Tensor, agent: int, *, detach_params: bool = False
     ) -> torch.Tensor:
         """``Q_agent`` at the batch's observations and ``action`` ``[*B, N, action_dim]``, ``[*B, 1]``."""
-        observation = tensordict.get(self.loss._key_observation)
+        observation = tensordict.get(self.keys.observation)
         if not detach_params:
             return self.critic.agent_forward(observation, action, agent)
-        with self.loss.value_network_params.detach().to_module(self.loss.value_network):
+        with self.owner.value_network_params.detach().to_module(self.owner.value_network):
             return self.critic.agent_forward(observation, action, agent)
 
     def policy_action(self, tensordict: TensorDictBase, agent: int) -> tuple[torch.Tensor, torch.Tensor]:
         """Agent ``agent``'s online action and pre-squash output, each ``[*B, action_dim]``."""
-        return self.actor.agent_forward(tensordict.get(self.loss._key_observation), agent)
+        return self.actor.agent_forward(tensordict.get(self.keys.observation), agent)
 
 
 class TensorDictNetworks:
@@ -254,55 +317,59 @@ class TensorDictNetworks:
     ``i``'s slice.
 
     Args:
-        loss: the loss that owns the parameters (online and target) and the tensordict keys.
+        owner: the module that owns the parameters (online and target) and the networks, the loss.
+        keys: the loss's tensordict keys.
         n_agents: number of agents.
     """
 
-    def __init__(self, loss: MADDPGLoss, n_agents: int) -> None:
-        self.loss = loss
+    def __init__(self, owner: NetworkParameters, keys: LossKeys, n_agents: int) -> None:
+        self.owner, self.keys = owner, keys
         self.n_agents = n_agents
+
+    def clear_cache(self) -> None:
+        """Nothing is cached: the target parameters are swapped in on each call."""
 
     def actor_params(self, agent: int) -> list[nn.Parameter]:
         """Every parameter of the actor network (the same list for every agent)."""
-        return _parameters(self.loss.actor_network_params)
+        return _parameters(self.owner.actor_network_params)
 
     def critic_params(self, agent: int) -> list[nn.Parameter]:
         """Every parameter of the critic network (the same list for every agent)."""
-        return _parameters(self.loss.value_network_params)
+        return _parameters(self.owner.value_network_params)
 
     def network_in_keys(self) -> list[NestedKey]:
         """The keys the two networks read (each once)."""
-        keys = [unravel_key(key) for key in (*self.loss.actor_network.in_keys, *self.loss.value_network.in_keys)]
+        keys = [unravel_key(key) for key in (*self.owner.actor_network.in_keys, *self.owner.value_network.in_keys)]
         return list(dict.fromkeys(keys))
 
     def target_next_action(self, tensordict: TensorDictBase) -> torch.Tensor:
         """The target actor's actions on the ``"next"`` inputs, ``[*B, N, action_dim]``, without gradient."""
         next_td = tensordict.get("next")
         with torch.no_grad():
-            out = self._run_actor(next_td, self.loss.target_actor_network_params)
-        return self._read(out, self.loss._key_action, "actor_network", self.loss.actor_network)
+            out = self._run_actor(next_td, self.owner.target_actor_network_params)
+        return self._read(out, self.keys.action, "actor_network", self.owner.actor_network)
 
     def target_value(self, tensordict: TensorDictBase, next_action: torch.Tensor, agent: int) -> torch.Tensor:
         """Target ``Q'_agent`` on the ``"next"`` inputs and ``next_action``, ``[*B, 1]`` (call under no_grad)."""
-        values = self._run_critic(tensordict.get("next"), next_action, self.loss.target_value_network_params)
+        values = self._run_critic(tensordict.get("next"), next_action, self.owner.target_value_network_params)
         return values[..., agent, :]
 
     def value(
         self, tensordict: TensorDictBase, action: torch.Tensor, agent: int, *, detach_params: bool = False
     ) -> torch.Tensor:
         """``Q_agent`` on the batch's inputs with ``action`` in place of the batch's, ``[*B, 1]``."""
-        params = self.loss.value_network_params.detach() if detach_params else None
+        params = self.owner.value_network_params.detach() if detach_params else None
         return self._run_critic(tensordict, action, params)[..., agent, :]
 
     def policy_action(self, tensordict: TensorDictBase, agent: int) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Agent ``agent``'s slice of the online actor's action and ``param`` outputs (``None`` if not written)."""
         out = self._run_actor(tensordict, None)
-        action = self._read(out, self.loss._key_action, "actor_network", self.loss.actor_network)
-        param = out.get(self.loss._key_param, None)
+        action = self._read(out, self.keys.action, "actor_network", self.owner.actor_network)
+        param = out.get(self.keys.param, None)
         return action[..., agent, :], None if param is None else param[..., agent, :]
 
     def _run_actor(self, source: TensorDictBase, params: TensorDictBase | None) -> TensorDictBase:
-        actor = self.loss.actor_network
+        actor = self.owner.actor_network
         inputs = source.select(*actor.in_keys)
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             if params is None:
@@ -313,15 +380,15 @@ class TensorDictNetworks:
     def _run_critic(
         self, source: TensorDictBase, action: torch.Tensor, params: TensorDictBase | None
     ) -> torch.Tensor:
-        critic = self.loss.value_network
+        critic = self.owner.value_network
         inputs = source.select(*critic.in_keys, strict=False)
-        inputs.set(self.loss._key_action, action)
+        inputs.set(self.keys.action, action)
         if params is None:
             out = critic(inputs)
         else:
             with params.to_module(critic):
                 out = critic(inputs)
-        return self._read(out, self.loss._key_value, "value_network", critic)
+        return self._read(out, self.keys.value, "value_network", critic)
 
     def _read(self, out: TensorDictBase, key: NestedKey, name: str, network: TensorDictModuleBase) -> torch.Tensor:
         """``out[key]``, checked to be ``[*B, n_agents, features]``."""

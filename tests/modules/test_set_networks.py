@@ -302,7 +302,7 @@ def generic_copy(loss: MADDPGLoss) -> MADDPGLoss:
     from flock_torchrl.objectives.maddpg_networks import TensorDictNetworks
 
     generic = copy.deepcopy(loss)
-    generic.__dict__["_agent_nets"] = TensorDictNetworks(generic, loss.n_agents)
+    generic.__dict__["_agent_nets"] = TensorDictNetworks(generic, generic.loss_keys, loss.n_agents)
     return generic
 
 
