@@ -1,8 +1,13 @@
 """What many tests share: the repository root, the command lines in subprocesses, comparisons of runs."""
+import functools
+import json
 import math
 import os
+import select
+import signal
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -13,12 +18,50 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def run_cli(module: str, *args: str, timeout: int = 600, check: bool = True) -> subprocess.CompletedProcess:
+    """``python -m module *args`` from the repository root: its exit status, stdout and stderr.
+
+    The command runs in a child forked from a process with torch, TorchRL, Hydra and the package imported
+    (``tests/cli_zygote.py``): the same process boundary as a fresh interpreter (exit status, file descriptors,
+    signals), without its ~5 s of imports per command. The tests that need a fresh interpreter (entry points, an
+    installed wheel, a process to signal) start one themselves.
+    """
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
-    proc = subprocess.run([sys.executable, "-m", module, *args], cwd=REPO, env=env, capture_output=True,
-                          text=True, timeout=timeout)
+    with tempfile.TemporaryDirectory() as scratch:
+        out, err = Path(scratch, "stdout"), Path(scratch, "stderr")
+        out.touch()
+        err.touch()
+        status = _zygote().run({"module": module, "args": list(args), "env": env, "out": str(out), "err": str(err)},
+                               timeout)
+        proc = subprocess.CompletedProcess([module, *args], status, out.read_text(errors="replace"),
+                                           err.read_text(errors="replace"))
     if check and proc.returncode != 0:
         raise AssertionError(f"{module} {args} failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}")
     return proc
+
+
+class _Zygote:
+    """The test process's end of ``tests/cli_zygote.py``, started on the first command."""
+
+    def __init__(self) -> None:
+        env = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+        self.proc = subprocess.Popen([sys.executable, "-m", "tests.cli_zygote"], cwd=REPO, env=env,
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+
+    def run(self, request: dict, timeout: float) -> int:
+        self.proc.stdin.write(json.dumps(request) + "\n")
+        self.proc.stdin.flush()
+        pid = json.loads(self.proc.stdout.readline())["pid"]
+        ready, _, _ = select.select([self.proc.stdout], [], [], timeout)
+        if not ready:
+            os.kill(pid, signal.SIGKILL)
+            self.proc.stdout.readline()
+            raise subprocess.TimeoutExpired([request["module"], *request["args"]], timeout)
+        return json.loads(self.proc.stdout.readline())["status"]
+
+
+@functools.cache
+def _zygote() -> _Zygote:
+    return _Zygote()
 
 
 def assert_identical(a, b, where="payload"):
