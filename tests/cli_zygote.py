@@ -67,7 +67,8 @@ def main() -> None:
         request = json.loads(line)
         pid = os.fork()
         if pid == 0:
-            os._exit(_run(request))
+            # the interpreter's own shutdown (atexit, finalizers: multiprocessing's semaphores), as after `python -m`
+            raise SystemExit(_run(request))
         answers.write(json.dumps({"pid": pid}) + "\n")
         answers.flush()
         _, status = os.waitpid(pid, 0)

@@ -18,25 +18,59 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def run_cli(module: str, *args: str, timeout: int = 600, check: bool = True) -> subprocess.CompletedProcess:
-    """``python -m module *args`` from the repository root: its exit status, stdout and stderr.
-
-    The command runs in a child forked from a process with torch, TorchRL, Hydra and the package imported
-    (``tests/cli_zygote.py``): the same process boundary as a fresh interpreter (exit status, file descriptors,
-    signals), without its ~5 s of imports per command. The tests that need a fresh interpreter (entry points, an
-    installed wheel, a process to signal) start one themselves.
-    """
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
-    with tempfile.TemporaryDirectory() as scratch:
-        out, err = Path(scratch, "stdout"), Path(scratch, "stderr")
-        out.touch()
-        err.touch()
-        status = _zygote().run({"module": module, "args": list(args), "env": env, "out": str(out), "err": str(err)},
-                               timeout)
-        proc = subprocess.CompletedProcess([module, *args], status, out.read_text(errors="replace"),
-                                           err.read_text(errors="replace"))
+    """``python -m module *args`` from the repository root: its exit status, stdout and stderr (see :func:`start_cli`)."""
+    proc = start_cli(module, *args).wait(timeout)
     if check and proc.returncode != 0:
         raise AssertionError(f"{module} {args} failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}")
     return proc
+
+
+def start_cli(module: str, *args: str) -> "CliRun":
+    """Starts ``python -m module *args`` from the repository root and returns at once.
+
+    The command runs in a child forked from a process with torch, TorchRL, Hydra and the package imported
+    (``tests/cli_zygote.py``): the same process boundary as a fresh interpreter (exit status, file descriptors,
+    signals), without its ~5 s of imports per command. One command at a time per test process. The tests of
+    entry points and of an installed wheel start a fresh interpreter themselves.
+    """
+    return CliRun(_zygote(), module, list(args))
+
+
+class CliRun:
+    """A command started by :func:`start_cli`: its ``pid``, signals, and its end."""
+
+    def __init__(self, zygote: "_Zygote", module: str, args: list[str]) -> None:
+        self._zygote, self.args = zygote, [module, *args]
+        self._scratch = tempfile.TemporaryDirectory()
+        self._out, self._err = Path(self._scratch.name, "stdout"), Path(self._scratch.name, "stderr")
+        self._out.touch()
+        self._err.touch()
+        env = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+        self.pid = zygote.start({"module": module, "args": args, "env": env, "out": str(self._out),
+                                 "err": str(self._err)})
+        self.returncode: int | None = None
+
+    def send_signal(self, number: int) -> None:
+        os.kill(self.pid, number)
+
+    def poll(self) -> int | None:
+        """The exit status if the command has ended, else ``None``."""
+        if self.returncode is None:
+            self.returncode = self._zygote.status(timeout=0)
+        return self.returncode
+
+    def wait(self, timeout: float) -> subprocess.CompletedProcess:
+        """Waits for the end (killing the command after ``timeout`` s); its status, stdout and stderr."""
+        if self.returncode is None:
+            self.returncode = self._zygote.status(timeout)
+        if self.returncode is None:
+            os.kill(self.pid, signal.SIGKILL)
+            self._zygote.status(None)
+            raise subprocess.TimeoutExpired(self.args, timeout)
+        proc = subprocess.CompletedProcess(self.args, self.returncode, self._out.read_text(errors="replace"),
+                                           self._err.read_text(errors="replace"))
+        self._scratch.cleanup()
+        return proc
 
 
 class _Zygote:
@@ -44,19 +78,18 @@ class _Zygote:
 
     def __init__(self) -> None:
         env = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+        # unbuffered: select() on the pipe must see every answer that has not been read yet
         self.proc = subprocess.Popen([sys.executable, "-m", "tests.cli_zygote"], cwd=REPO, env=env,
-                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, bufsize=0)
 
-    def run(self, request: dict, timeout: float) -> int:
-        self.proc.stdin.write(json.dumps(request) + "\n")
-        self.proc.stdin.flush()
-        pid = json.loads(self.proc.stdout.readline())["pid"]
+    def start(self, request: dict) -> int:
+        self.proc.stdin.write((json.dumps(request) + "\n").encode())
+        return json.loads(self.proc.stdout.readline())["pid"]
+
+    def status(self, timeout: float | None) -> int | None:
+        """The running command's exit status, or ``None`` if it is still running after ``timeout`` s."""
         ready, _, _ = select.select([self.proc.stdout], [], [], timeout)
-        if not ready:
-            os.kill(pid, signal.SIGKILL)
-            self.proc.stdout.readline()
-            raise subprocess.TimeoutExpired([request["module"], *request["args"]], timeout)
-        return json.loads(self.proc.stdout.readline())["status"]
+        return json.loads(self.proc.stdout.readline())["status"] if ready else None
 
 
 @functools.cache

@@ -1,15 +1,12 @@
 """A real run killed with SIGKILL at a seeded moment and resumed ends bit-identical to the uninterrupted run."""
-import os
 import random
 import signal
-import subprocess
-import sys
 import time
 
 import pytest
 
 from flock_torchrl.checkpoint import load_checkpoint
-from tests.helpers import REPO, assert_identical, run_cli, tensorboard_scalars, without_config
+from tests.helpers import assert_identical, run_cli, start_cli, tensorboard_scalars, without_config
 
 pytestmark = pytest.mark.integration
 
@@ -21,9 +18,7 @@ RUN = ["experiment=smoke", "env=free", "train.episodes=160", "train.checkpoint_e
 
 
 def _killed_run(run_dir, seed):
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
-    proc = subprocess.Popen([sys.executable, "-m", "flock_torchrl.train", *RUN, f"hydra.run.dir={run_dir}"],
-                            cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = start_cli("flock_torchrl.train", *RUN, f"hydra.run.dir={run_dir}")
     last = run_dir / "checkpoints" / "last.pt"
     try:
         start = time.time()
@@ -32,7 +27,7 @@ def _killed_run(run_dir, seed):
         time.sleep(random.Random(seed).uniform(0.0, 2.0))
     finally:
         proc.send_signal(signal.SIGKILL)
-        proc.wait()
+        proc.wait(timeout=60)
     return load_checkpoint(last)["counters"]["episodes"]
 
 

@@ -1,10 +1,7 @@
 """A run directory that holds a run is never written over: a fresh single run is refused, a sweep launched again
 continues its unfinished runs exactly and leaves its finished ones as they are."""
 import hashlib
-import os
 import signal
-import subprocess
-import sys
 import time
 
 import pytest
@@ -12,7 +9,7 @@ import pytest
 from flock_torchrl.hydra_app import _sweep_subdir
 from flock_torchrl.train import existing_run
 from flock_torchrl.checkpoint import load_checkpoint
-from tests.helpers import REPO, assert_identical, run_cli, tensorboard_scalars, without_config
+from tests.helpers import REPO, assert_identical, run_cli, start_cli, tensorboard_scalars, without_config
 
 SMOKE = ["experiment=smoke", "train.progress=false", "logger=tensorboard"]
 
@@ -52,8 +49,8 @@ def test_sweep_directories_are_a_function_of_the_overrides():
     assert _sweep_subdir("maddpg", "free", 2, "train.episodes=30000") != expected
 
 
-SWEEP = ["-m", "experiment=smoke", "env=free", "env.num_envs=10", "train.episodes=100", "train.checkpoint_every=20",
-         "train.eval_every=40", "train.figure_every=1000", "train.progress=false", "logger=tensorboard", "seed=0,1"]
+SWEEP = ["-m", "experiment=smoke", "env=free", "env.num_envs=10", "train.episodes=60", "train.checkpoint_every=20",
+         "train.eval_every=20", "train.figure_every=1000", "train.progress=false", "logger=tensorboard", "seed=0,1"]
 
 
 def _runs(sweep_dir):
@@ -64,26 +61,24 @@ def _runs(sweep_dir):
 def test_a_sweep_killed_part_way_and_launched_again_ends_as_the_uninterrupted_sweep(tmp_path):
     reference, cut = tmp_path / "reference", tmp_path / "cut"
     run_cli("flock_torchrl.train", *SWEEP, f"hydra.sweep.dir={reference}")
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
-    proc = subprocess.Popen([sys.executable, "-m", "flock_torchrl.train", *SWEEP, f"hydra.sweep.dir={cut}"],
-                            cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = start_cli("flock_torchrl.train", *SWEEP, f"hydra.sweep.dir={cut}")
     start = time.time()
-    # seed 0 finished, seed 1 part-way: its second periodic checkpoint is on disk
+    # seed 0 finished, seed 1 part-way: its first periodic checkpoint is on disk
     while proc.poll() is None and time.time() - start < 300:
-        if any((run / "checkpoints" / "episode_0000040.pt").exists() for run in cut.glob("*seed1*")):
+        if any((run / "checkpoints" / "last.pt").exists() for run in cut.glob("*seed1*")):
             break
         time.sleep(0.02)
     proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    proc.wait(timeout=60)
     first, second = _runs(cut)
-    assert load_checkpoint(first / "checkpoints" / "last.pt")["counters"]["episodes"] == 100
-    assert load_checkpoint(second / "checkpoints" / "last.pt")["counters"]["episodes"] < 100
+    assert load_checkpoint(first / "checkpoints" / "last.pt")["counters"]["episodes"] == 60
+    assert load_checkpoint(second / "checkpoints" / "last.pt")["counters"]["episodes"] < 60
     # what Hydra itself adds to a finished run's directory: its log lines, and the relaunch's config beside .hydra/
     untouched = lambda: {k: v for k, v in snapshot(first).items() if not k.startswith((".hydra_resume", "train.log"))}  # noqa: E731
     finished_before = untouched()
 
     proc = run_cli("flock_torchrl.train", *SWEEP, f"hydra.sweep.dir={cut}")
-    assert f"{first}: finished (100 episodes), left as it is" in proc.stderr
+    assert f"{first}: finished (60 episodes), left as it is" in proc.stderr
     assert untouched() == finished_before
     assert [run.name for run in _runs(cut)] == [run.name for run in _runs(reference)]
     for done, expected in zip(_runs(cut), _runs(reference), strict=True):

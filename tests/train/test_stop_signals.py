@@ -1,8 +1,5 @@
 """Ctrl-C and SIGTERM stop a run with a checkpoint, one line and a non-zero status; resume continues bit-exact."""
-import os
 import signal
-import subprocess
-import sys
 import time
 
 import pytest
@@ -10,7 +7,7 @@ import torch
 
 from flock_torchrl.checkpoint import load_checkpoint
 from flock_torchrl.trainers.maddpg_trainer import MADDPGTrainer, TrainingInterrupted
-from tests.helpers import REPO, assert_identical, csv_rows, run_cli, tensorboard_scalars, without_config
+from tests.helpers import assert_identical, csv_rows, run_cli, start_cli, tensorboard_scalars, without_config
 from tests.trainers.test_resume_state import SHORT
 
 
@@ -60,22 +57,28 @@ RUN = ["experiment=smoke", "env=free", "train.episodes=200", "train.checkpoint_e
 
 def _signalled_run(run_dir, number):
     """The run, sent ``number`` once its second periodic checkpoint exists (mid-run)."""
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
-    proc = subprocess.Popen([sys.executable, "-m", "flock_torchrl.train", *RUN, f"hydra.run.dir={run_dir}"],
-                            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = start_cli("flock_torchrl.train", *RUN, f"hydra.run.dir={run_dir}")
     second = run_dir / "checkpoints" / "episode_0000040.pt"
     start = time.time()
     while not second.exists() and proc.poll() is None and time.time() - start < 300:
         time.sleep(0.02)
     proc.send_signal(number)
-    _, err = proc.communicate(timeout=120)
-    return proc.returncode, err
+    done = proc.wait(timeout=120)
+    return done.returncode, done.stderr
+
+
+@pytest.fixture(scope="module")
+def reference_run(tmp_path_factory):
+    """The uninterrupted run, once for both signals."""
+    ref = tmp_path_factory.mktemp("uninterrupted")
+    run_cli("flock_torchrl.train", *RUN, f"hydra.run.dir={ref}")
+    return ref
 
 
 @pytest.mark.integration
 @pytest.mark.parametrize("number", [signal.SIGTERM, signal.SIGINT])
-def test_a_signalled_cli_run_saves_says_one_line_exits_nonzero_and_resumes_exactly(tmp_path, number):
-    cut, ref = tmp_path / "cut", tmp_path / "ref"
+def test_a_signalled_cli_run_saves_says_one_line_exits_nonzero_and_resumes_exactly(tmp_path, number, reference_run):
+    cut, ref = tmp_path / "cut", reference_run
     status, err = _signalled_run(cut, number)
     assert status == 128 + number, err[-2000:]
     assert "Traceback" not in err, err[-3000:]
@@ -85,7 +88,6 @@ def test_a_signalled_cli_run_saves_says_one_line_exits_nonzero_and_resumes_exact
     assert 40 <= load_checkpoint(cut / "checkpoints" / "last.pt")["counters"]["episodes"] < 200
 
     run_cli("flock_torchrl.train", f"resume={cut}", "train.progress=false")
-    run_cli("flock_torchrl.train", *RUN, f"hydra.run.dir={ref}")
     expected = load_checkpoint(ref / "checkpoints" / "last.pt")
     assert expected["counters"]["episodes"] == 200
     assert_identical(without_config(expected), without_config(load_checkpoint(cut / "checkpoints" / "last.pt")))

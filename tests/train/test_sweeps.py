@@ -10,11 +10,15 @@ TINY = ["experiment=smoke", "env.num_envs=10", "train.episodes=40", "train.eval_
         "train.checkpoint_every=40", "logger=none", "train.progress=false"]
 
 
-@pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
+# joblib sweeps the algorithms, submitit (a process per job, polled) the seeds: between them every part of a run's
+# directory name varies, and each launcher names, runs and skips its jobs through the same code path
+LAUNCHERS = {"joblib": ["algorithm=maddpg,per_maddpg", "seed=0", "hydra.launcher.n_jobs=2"],
+             "submitit_local": ["algorithm=per_maddpg", "seed=0,1", "hydra.launcher.timeout_min=10"]}
+
+
+@pytest.mark.parametrize("launcher", sorted(LAUNCHERS))
 def test_sweep_runs_every_combination_and_launched_again_leaves_them_as_they_are(tmp_path, launcher):
-    extra = ["hydra.launcher.n_jobs=2"] if launcher == "joblib" else ["hydra.launcher.timeout_min=10"]
-    command = ["-m", *TINY, "algorithm=maddpg,per_maddpg", "seed=0,1", f"hydra/launcher={launcher}", *extra,
-               f"hydra.sweep.dir={tmp_path}"]
+    command = ["-m", *TINY, *LAUNCHERS[launcher], f"hydra/launcher={launcher}", f"hydra.sweep.dir={tmp_path}"]
     run_cli("flock_torchrl.train", *command)
     checkpoints = sorted(tmp_path.glob("*/checkpoints/*.pt"))
     before = {path: path.read_bytes() for path in checkpoints}
@@ -23,7 +27,8 @@ def test_sweep_runs_every_combination_and_launched_again_leaves_them_as_they_are
     assert all(path.read_bytes() == data for path, data in before.items())
     runs = sorted(p.name for p in tmp_path.iterdir() if p.is_dir() and not p.name.startswith("."))
     # <algorithm>_<scenario>_seed<seed>_<hash of the other overrides>, the same hash for every job of the sweep
-    prefixes = ["maddpg_static_seed0", "maddpg_static_seed1", "per_maddpg_static_seed0", "per_maddpg_static_seed1"]
+    prefixes = {"joblib": ["maddpg_static_seed0", "per_maddpg_static_seed0"],
+                "submitit_local": ["per_maddpg_static_seed0", "per_maddpg_static_seed1"]}[launcher]
     assert [name.rsplit("_", 1)[0] for name in runs] == prefixes
     assert len({name.rsplit("_", 1)[1] for name in runs}) == 1
     for name in runs:
