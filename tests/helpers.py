@@ -45,6 +45,10 @@ class CliRun:
         self._out, self._err = Path(self._scratch.name, "stdout"), Path(self._scratch.name, "stderr")
         self._out.touch()
         self._err.touch()
+        if module == "flock_torchrl.evaluate" and not any(a.startswith(("hydra.run.dir=", "-")) for a in args):
+            # Hydra's own files of a flock-eval job (.hydra/, evaluate.log) go to the scratch directory, not to
+            # the repository's outputs/
+            args = [*args, f"hydra.run.dir={self._scratch.name}/hydra"]
         env = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
         self.pid = zygote.start({"module": module, "args": args, "env": env, "out": str(self._out),
                                  "err": str(self._err)})
