@@ -11,7 +11,7 @@ defaults:
   - model: mlp
   - logger: tensorboard
   - eval: default
-  - experiment: paper
+  - experiment: main       # experiment=paper: the paper's exact algorithm settings
   - _self_
 
 seed: 0

@@ -57,6 +57,8 @@ TRAINING_STATE = ("optimizers", "noise", "beta", "rng", "replay", "loop")
 SELECTIONS = ("return", "bar")
 COMMAND_PREFIX = "# command: "
 HEADER_PREFIX = "# training config of "
+DEPLOY_SUFFIXES = (".onnx", ".pt2")  # the formats of flock_torchrl.deploy; not imported from it, to keep --help quick
+BASELINE_POLICIES = ("olfati_saber", "random")  # flock-eval's policies without a checkpoint
 PRETRAINED_PREFIX = "pretrained:"  # as flock_torchrl.evaluation's; not imported from it, to keep --help quick
 RUN_MARKERS = (".hydra", "tensorboard", "train.log")  # what flock-train puts next to a run's checkpoints/
 
@@ -73,7 +75,7 @@ def recorded_command(checkpoint: str | Path) -> str | None:
     Examples:
         >>> from flock_torchrl.evaluation import resolve_checkpoint
         >>> recorded_command(resolve_checkpoint("pretrained:free_per_maddpg"))
-        'flock-train algorithm=per_maddpg env=free seed=1 train.episodes=20000 algorithm.update_mode=sequential'
+        'flock-train experiment=paper algorithm=per_maddpg env=free seed=1 train.episodes=20000 algorithm.update_mode=sequential'
         >>> recorded_command("runs/nowhere/checkpoints/last.pt") is None
         True
     """
@@ -209,7 +211,7 @@ def export_policy(source: str | Path, destination: str | Path, command: str | No
         >>> with tempfile.TemporaryDirectory() as d:
         ...     path = export_policy(resolve_checkpoint("pretrained:free_per_maddpg"), Path(d) / "free.pt")
         ...     path.with_suffix(".yaml").read_text().splitlines()[1]
-        '# command: flock-train algorithm=per_maddpg env=free seed=1 train.episodes=20000 algorithm.update_mode=sequential'
+        '# command: flock-train experiment=paper algorithm=per_maddpg env=free seed=1 train.episodes=20000 algorithm.update_mode=sequential'
     """
     destination = Path(destination)
     command = recorded_command(source) if command is None else one_line_command(command)
@@ -419,8 +421,19 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--command", default=None, type=_one_line_command_argument,
                         help="the flock-train command that reproduces the training, for the YAML's '# command:' "
                              "line (default: the one in the YAML next to the chosen checkpoint, if any)")
+    parser.add_argument("--format", choices=("onnx", "pt2"), default=None,
+                        help="write the deployable actor (observation -> action) as ONNX or a torch.export program "
+                             "instead of a .pt policy (default: from the destination's suffix, .onnx / .pt2)")
+    parser.add_argument("--robot", type=non_negative_int, default=None,
+                        help="ONNX / .pt2 only: robot I's actor alone, [batch, obs_dim] -> [batch, 2]")
+    parser.add_argument("--opset", type=positive_int, default=None, help="ONNX only: the opset to write")
+    parser.add_argument("--force", action="store_true", help="ONNX / .pt2 only: replace an existing file")
     args = parser.parse_intermixed_args(argv)  # flags may sit between the sources and the destination
     show_warnings()
+    deploy_options = args.format, args.robot, args.opset, args.force or None
+    if args.destination.suffix.lower() in DEPLOY_SUFFIXES or any(o is not None for o in deploy_options):
+        _deploy(args)
+        return
     try:
         candidates = gather_candidates(args.sources, args.every_checkpoint)
         destination = check_destination(args.destination, candidates)
@@ -441,6 +454,30 @@ def main(argv: list[str] | None = None) -> None:
     except (ValueError, CheckpointError, WriteFailedError) as error:
         fail(str(error))
     print(f"wrote {path} from {chosen} ({path.stat().st_size / 1024:.0f} KiB)")
+
+
+def _deploy(args: argparse.Namespace) -> None:
+    """``flock-export SOURCE OUT.onnx|OUT.pt2``: the deployable actor of one checkpoint (``flock_torchrl.deploy``)."""
+    from flock_torchrl.deploy import DeployError, deployed_actor, format_of, write_policy
+
+    baselines = [source for source in args.sources if source in BASELINE_POLICIES]
+    if baselines:
+        fail(f"{baselines[0]!r} is a baseline controller, not a trained checkpoint: it has no network to export")
+    if len(args.sources) != 1:
+        fail(f"an ONNX / .pt2 export takes one checkpoint, got {len(args.sources)}: {args.sources}")
+    destination = args.destination
+    if destination.exists() and not args.force:
+        fail(f"{destination} exists; pass --force to replace it")
+    if destination.is_dir():
+        fail(f"{destination} is a directory")
+    try:
+        fmt = format_of(destination, args.format)
+        (source,) = gather_candidates(args.sources)
+        actor = deployed_actor(load_checkpoint(source), args.robot)
+        path = write_policy(actor, destination, fmt, args.opset)
+    except (FileNotFoundError, ExportRefusedError, CheckpointError, DeployError, ValueError, WriteFailedError) as error:
+        fail(str(error))
+    print(f"wrote {path} ({fmt}, {path.stat().st_size / 1024:.0f} KiB) from {source}")
 
 
 if __name__ == "__main__":

@@ -2,6 +2,6 @@
 # flock_torchrl/envs/config.py (FlockingConfig); this file chooses the scenario and its reward preset, the recipe of
 # the shipped dynamic PER-MADDPG policy.
 defaults:
-  - reward: contact        # env/reward=paper | tuned | contact
+  - reward: contact        # env/reward=paper | tuned | contact | firm
   - _self_
 scenario: dynamic

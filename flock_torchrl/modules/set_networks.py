@@ -260,6 +260,12 @@ class DeepSetsActor(nn.Module):
         action, param = self._act(observation[..., agent : agent + 1, :], observation.shape[-2])
         return action.squeeze(-2), param.squeeze(-2)
 
+    def rows_forward(self, rows: torch.Tensor, n_robots: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Actions and pre-squash outputs ``[*B, K, action_dim]`` of ``K`` robots' own observation rows
+        ``[*B, K, F]`` in a flock of ``n_robots`` (which fixes the layout of ``F``): what one robot computes on board.
+        """
+        return self._act(rows, n_robots)
+
     def _act(self, rows: torch.Tensor, n_robots: int) -> tuple[torch.Tensor, torch.Tensor]:
         sets = split_observation(rows, self.rho_c, n_robots)
         features = torch.cat([sets.own, self.neighbours(sets.neighbours, sets.neighbour_mask),

@@ -1,5 +1,5 @@
 # training config of dynamic_maddpg.pt; trained for 18000 episodes
-# command: flock-train algorithm=maddpg env=dynamic env/reward=tuned env.obstacle_order=index seed=2 train.episodes=20000 algorithm.update_mode=sequential
+# command: flock-train experiment=paper algorithm=maddpg env=dynamic env/reward=tuned env.obstacle_order=index seed=2 train.episodes=20000 algorithm.update_mode=sequential
 seed: 2
 device: cpu
 resume: null

@@ -1,5 +1,5 @@
 # training config of dynamic_per_maddpg.pt; trained for 38000 episodes
-# command: flock-train algorithm=per_maddpg env=dynamic seed=0 algorithm.update_mode=sequential
+# command: flock-train experiment=paper algorithm=per_maddpg env=dynamic seed=0 algorithm.update_mode=sequential
 seed: 0
 device: cpu
 resume: null

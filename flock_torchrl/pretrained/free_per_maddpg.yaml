@@ -1,5 +1,5 @@
 # training config of free_per_maddpg.pt; trained for 18000 episodes
-# command: flock-train algorithm=per_maddpg env=free seed=1 train.episodes=20000 algorithm.update_mode=sequential
+# command: flock-train experiment=paper algorithm=per_maddpg env=free seed=1 train.episodes=20000 algorithm.update_mode=sequential
 seed: 1
 device: cpu
 resume: null

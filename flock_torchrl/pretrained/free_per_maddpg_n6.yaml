@@ -1,5 +1,5 @@
 # training config of free_per_maddpg_n6.pt; trained for 15000 episodes
-# command: flock-train env=free env/reward=contact model=deepsets env.n_robots=6 algorithm.batch_size=512 train.episodes=16000 seed=0
+# command: flock-train experiment=paper env=free env/reward=contact model=deepsets env.n_robots=6 algorithm.batch_size=512 train.episodes=16000 seed=0
 seed: 0
 device: cpu
 resume: null

@@ -1,5 +1,5 @@
 # training config of static_per_maddpg.pt; trained for 38000 episodes
-# command: flock-train seed=2 algorithm.update_mode=sequential
+# command: flock-train experiment=paper env/reward=contact seed=2 algorithm.update_mode=sequential
 seed: 2
 device: cpu
 resume: null

@@ -1,5 +1,5 @@
 # training config of static_per_maddpg_n6.pt; trained for 14000 episodes
-# command: flock-train env=static model=deepsets env.n_robots=6 algorithm.batch_size=512 train.episodes=24000 seed=0 algorithm.actor_lr=0.003 algorithm.critic_lr=0.003 algorithm.lr_final_fraction=0.1 env.reward.obstacle_collision_cost=0.6
+# command: flock-train experiment=paper env=static env/reward=contact model=deepsets env.n_robots=6 algorithm.batch_size=512 train.episodes=24000 seed=0 algorithm.actor_lr=0.003 algorithm.critic_lr=0.003 algorithm.lr_final_fraction=0.1 env.reward.obstacle_collision_cost=0.6
 seed: 0
 device: cpu
 resume: null

@@ -20,11 +20,11 @@ def options(group: str) -> list[str]:
 def test_groups_have_the_documented_options():
     # every file of a group is a selectable choice: no base files that `env=_base` could pick
     assert options("env") == ["dynamic", "free", "static"]
-    assert options("env/reward") == ["contact", "paper", "tuned"]
+    assert options("env/reward") == ["contact", "firm", "paper", "tuned"]
     assert options("algorithm") == ["maddpg", "per_maddpg"]
     assert options("replay") == ["proportional", "rank", "uniform"]
     assert options("logger") == ["csv", "none", "tensorboard"]
-    assert options("experiment") == ["paper", "quick", "smoke"]
+    assert options("experiment") == ["main", "paper", "quick", "smoke"]
     assert options("model") == ["deepsets", "mlp"]
 
 
@@ -46,13 +46,23 @@ def test_every_config_composes_validates_and_builds(compose_config, env, algorit
     OmegaConf.to_container(cfg, resolve=True, throw_on_missing=True)
 
 
-def test_defaults_are_the_paper_run(compose_config):
-    cfg = compose_config()
+def test_experiment_paper_is_the_paper_run(compose_config):
+    cfg = compose_config("experiment=paper")
     assert (cfg.algorithm.name, cfg.replay.name, cfg.env.scenario) == ("per_maddpg", "rank", "static")
     assert cfg.train.episodes == 60000 and cfg.algorithm.batch_size == 1024
     assert cfg.algorithm.learning_starts == 1024 * 60 and cfg.algorithm.update_every == 100
     assert (cfg.algorithm.gamma, cfg.algorithm.tau, cfg.algorithm.actor_lr) == (0.95, 0.01, 0.01)
     assert cfg.replay.capacity == 1_000_000 and cfg.replay.sampler.alpha == 0.7 and cfg.replay.sampler.beta == 0.5
+    assert (cfg.algorithm.critic_lr, cfg.algorithm.lr_final_fraction) == (0.01, 1.0)  # constant, as in the paper
+
+
+def test_the_default_is_the_paper_run_with_the_main_recipe(compose_config):
+    default, paper = compose_config(), compose_config("experiment=paper")
+    assert (default.algorithm.actor_lr, default.algorithm.critic_lr, default.algorithm.lr_final_fraction) == (
+        0.003, 0.003, 0.1)
+    for key in ("actor_lr", "critic_lr", "lr_final_fraction"):
+        default.algorithm[key] = paper.algorithm[key]
+    assert default == paper  # nothing else differs: the same budget, cadence, reward and replay
 
 
 def test_algorithm_picks_its_replay_unless_overridden(compose_config):
@@ -70,14 +80,15 @@ def test_the_defaults_come_from_the_dataclasses(compose_config):
         assert composed == FlockingConfig(scenario=scenario)
     assert FlockingConfig().obstacle_order == "nearest"  # the training default, also without Hydra
     for algorithm in ("maddpg", "per_maddpg"):
-        values = OmegaConf.to_container(compose_config(f"algorithm={algorithm}").algorithm)
+        values = OmegaConf.to_container(compose_config(f"algorithm={algorithm}", "experiment=paper").algorithm)
         assert values.pop("name") == algorithm and MADDPGConfig.from_dict(values) == MADDPGConfig()
 
 
 def test_scenarios_default_to_their_shipped_reward(compose_config):
     rewards = {s: compose_config(f"env={s}").env.reward for s in ("free", "static", "dynamic")}
     assert (rewards["free"].collision_cost, rewards["free"].obstacle_lookahead) == (0.05, 0.0)
-    assert (rewards["static"].obstacle_collision_cost, rewards["static"].obstacle_lookahead) == (0.3, 0.5)
+    static = rewards["static"]
+    assert (static.collision_cost, static.obstacle_collision_cost, static.obstacle_lookahead) == (0.4, 0.6, 0.5)
     assert (rewards["dynamic"].obstacle_collision_cost, rewards["dynamic"].obstacle_lookahead) == (0.3, 0.5)
     paper = compose_config("env/reward=paper").env.reward
     paper_values = (paper.w_separation, paper.separation_margin, paper.cohesion_cap, paper.obstacle_lookahead)
@@ -129,7 +140,7 @@ def test_bad_group_option_fails(compose_config):
 
 
 @pytest.mark.parametrize("path, line, key", [("model/mlp.yaml", "actor:\n  num_cell: 32\n", "num_cell"),
-                                             ("env/reward/contact.yaml", "obstacle_lookahed: 0.3\n", "obstacle_lookahed"),
+                                             ("env/reward/firm.yaml", "obstacle_lookahed: 0.3\n", "obstacle_lookahed"),
                                              ("env/static.yaml", "n_robot: 4\n", "n_robot")])
 def test_a_typo_inside_a_config_file_fails_at_compose_time(tmp_path, path, line, key):
     import shutil
@@ -160,4 +171,5 @@ def test_lr_schedule_decays_linearly_to_the_final_fraction(compose_config):
     assert lr_scale(cfg, 0) == 1.0
     assert lr_scale(cfg, total // 2) == pytest.approx(0.55, abs=1e-3)
     assert lr_scale(cfg, total) == pytest.approx(0.1) and lr_scale(cfg, 2 * total) == pytest.approx(0.1)
-    assert lr_scale(compose_config(), total) == 1.0  # the paper's constant rates by default
+    assert lr_scale(compose_config("experiment=paper"), total) == 1.0  # the paper's constant rates
+    assert lr_scale(compose_config(), total) == pytest.approx(0.1)  # the main job's decay
