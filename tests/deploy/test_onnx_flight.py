@@ -20,7 +20,19 @@ pytestmark = pytest.mark.integration
 EPISODES, SEED = 200, 6161  # flock-eval's episode k with eval.num_envs=1 is a fresh env seeded SEED + k
 
 
-def fly_onnx(session: ort.InferenceSession, env: FlockingParallelEnv, seed: int) -> TensorDict:
+class TorchAtBatchTwo:
+    """The torch policy behind onnxruntime's ``run`` signature, its observation computed in a batch of two (the
+    same row twice): the same function as flock-eval's batch of one, reached through another matrix kernel."""
+
+    def __init__(self, actor: torch.nn.Module) -> None:
+        self.actor = actor
+
+    def run(self, names: list[str], feeds: dict[str, np.ndarray]) -> list[np.ndarray]:
+        with torch.no_grad():
+            return [self.actor(torch.from_numpy(feeds["observation"]).repeat(2, 1, 1))[:1].numpy()]
+
+
+def fly_onnx(session: ort.InferenceSession | TorchAtBatchTwo, env: FlockingParallelEnv, seed: int) -> TensorDict:
     """One episode of the ONNX policy through the PettingZoo API: what episode_metrics reads, ``[T]``."""
     observations, _ = env.reset(seed=seed)
     states, rewards = [], []
@@ -40,16 +52,24 @@ def test_the_onnx_policy_flies_the_episodes_of_flock_eval_with_the_same_metrics(
     env_cfg = OmegaConf.create(payload["config"]["env"])
     expected, _, _ = fly_checkpoint(payload, env_cfg, OmegaConf.create({"episodes": EPISODES, "num_envs": 1,
                                                                          "seed": SEED}))
-    session = ort.InferenceSession(str(write_policy(deployed_actor(payload), tmp_path / "flock.onnx", "onnx")),
+    actor = deployed_actor(payload)
+    session = ort.InferenceSession(str(write_policy(actor, tmp_path / "flock.onnx", "onnx")),
                                    providers=["CPUExecutionProvider"])
     config = flocking_config(env_cfg)
     env = FlockingParallelEnv(**{f.name: getattr(config, f.name) for f in dataclasses.fields(config)})
-    per_episode = [episode_metrics(fly_onnx(session, env, SEED + k), config) for k in range(EPISODES)]
-    flown = {key: float(np.mean([m[key] for m in per_episode])) for key in ("success", "ccbrr", "ccbro",
-                                                                            "episode_return")}
-    assert flown["success"] == pytest.approx(expected["success"], abs=1e-6) and 0 < expected["success"] <= 1
-    assert flown["ccbrr"] == pytest.approx(expected["ccbrr"], abs=1e-6)  # counts per episode: equal
-    assert flown["ccbro"] == pytest.approx(expected["ccbro"], abs=1e-6)
-    # the ONNX actions differ from torch's by ~1e-7 and the dynamics carry that for 60 steps: the mean return (~32.5)
-    # differed by 1.4e-4 (4.4e-6 relative) on these episodes
-    assert flown["episode_return"] == pytest.approx(expected["episode_return"], rel=1e-5)
+
+    def flown(policy: ort.InferenceSession | TorchAtBatchTwo) -> dict[str, float]:
+        per_episode = [episode_metrics(fly_onnx(policy, env, SEED + k), config) for k in range(EPISODES)]
+        return {key: float(np.mean([m[key] for m in per_episode])) for key in ("success", "ccbrr", "ccbro",
+                                                                               "episode_return")}
+
+    onnx_flown, torch_flown = flown(session), flown(TorchAtBatchTwo(actor))
+    assert onnx_flown["success"] == pytest.approx(expected["success"], abs=1e-6) and 0 < expected["success"] <= 1
+    assert onnx_flown["ccbrr"] == pytest.approx(expected["ccbrr"], abs=1e-6)  # counts per episode: equal
+    assert onnx_flown["ccbro"] == pytest.approx(expected["ccbro"], abs=1e-6)
+    # Returns: float32 actions that differ in the last bit (onnxruntime's kernels, or torch's own at another batch
+    # size) are carried by 60 steps of contact dynamics into mean returns (~32.5) 1e-4 to 5e-4 apart. The floor is
+    # torch's own: the same policy at batch two instead of one. The ONNX file stays within it.
+    torch_floor = abs(torch_flown["episode_return"] - expected["episode_return"])
+    assert torch_floor > 0  # the two kernels did differ on these episodes, so the floor is a measurement
+    assert abs(onnx_flown["episode_return"] - expected["episode_return"]) <= torch_floor
