@@ -6,11 +6,10 @@ defaults:
   - paper
   - _self_
 algorithm:
-  # (ours) 0.3x the paper's 0.01, decaying linearly to 10% of it by the last episode. On static, with the firm
-  # reward (env/reward=firm), seeds 0 and 1 each had a best.pt meeting the whole quality bar on 1,000 validation
-  # episodes, CCBRO 0.91-0.93x the controller's; to 2% instead of 10%, seed 1 stalled (success 0.71); with the
-  # paper's constant 0.01, best and last checkpoints differed by 1-2 criteria (docs/results.md, "The main job's
-  # recipe")
-  actor_lr: 0.003
-  critic_lr: 0.003
+  # the paper's 0.01, (ours) decaying linearly to 10% of it by the last episode. Chosen on 1,000 validation
+  # episodes of static with the firm reward (env/reward=firm), seeds 0 and 1 (docs/results.md, "The main job's
+  # recipe"): each best.pt met the whole quality bar (CCBRO 0.94x the controller's), each last.pt 3 and 4 of the 4
+  # criteria; starting at 0.003 instead, the last checkpoints met 2 and 3, and decaying to 2% stalled a seed
+  actor_lr: 0.01
+  critic_lr: 0.01
   lr_final_fraction: 0.1

@@ -59,8 +59,8 @@ def test_experiment_paper_is_the_paper_run(compose_config):
 def test_the_default_is_the_paper_run_with_the_main_recipe(compose_config):
     default, paper = compose_config(), compose_config("experiment=paper")
     assert (default.algorithm.actor_lr, default.algorithm.critic_lr, default.algorithm.lr_final_fraction) == (
-        0.003, 0.003, 0.1)
-    for key in ("actor_lr", "critic_lr", "lr_final_fraction"):
+        0.01, 0.01, 0.1)  # the paper's rate, decaying to 10% of it
+    for key in ("lr_final_fraction",):
         default.algorithm[key] = paper.algorithm[key]
     assert default == paper  # nothing else differs: the same budget, cadence, reward and replay
 
