@@ -9,7 +9,9 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test,bench,sweep,deploy]'
+	# --no-compile: the first import writes the bytecode of what runs (a fraction of torch's and triton's files);
+	# compiling every file at install took a minute of a fresh setup here
+	$(PY) -m pip install --quiet --no-compile -e '.[test,bench,sweep,deploy]'
 	touch $(STAMP)
 
 setup: $(STAMP)
