@@ -20,7 +20,7 @@ train: $(STAMP)  ## the main job: PER-MADDPG with the default (paper) config
 	$(VENV)/bin/flock-train $(ARGS)
 
 test: $(STAMP)  ## every test, unit and integration (what CI runs), one worker per core, one torch thread each
-	OMP_NUM_THREADS=1 $(PY) -m pytest -q -n auto --dist worksteal
+	OMP_NUM_THREADS=1 $(PY) -m pytest -q -n auto --dist worksteal --durations=25
 
 test-fast: $(STAMP)  ## unit tests only
 	$(PY) -m pytest -q -m "not integration"
