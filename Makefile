@@ -9,9 +9,11 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	# --no-compile: the first import writes the bytecode of what runs (a fraction of torch's and triton's files);
-	# compiling every file at install took a minute of a fresh setup here
+	# bytecode compiled on every core (pip compiles file by file; PYTHONDONTWRITEBYTECODE=1 environments never
+	# write it at import). A file that does not compile (torch ships some for newer Pythons) is skipped: it is
+	# imported from source, or never
 	$(PY) -m pip install --quiet --no-compile -e '.[test,bench,sweep,deploy]'
+	$(PY) -m compileall -q -j 0 $(VENV)/lib > /dev/null || true
 	touch $(STAMP)
 
 setup: $(STAMP)
