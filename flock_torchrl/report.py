@@ -442,7 +442,7 @@ def summary_table(runs: list[Run], baselines: dict | None = None) -> str:
     caption = TABLE_CAPTION + ("; baselines: one evaluation, no interval" if baselines else "")
     rows = [caption, "", f"| scenario | policy | seeds | episodes to 90% | episodes to success {SUCCESS_LEVEL} | "
             + " | ".join(FINAL_KEYS) + " |", "|---" * (5 + len(FINAL_KEYS)) + "|"]
-    ratios, improvements = [], []
+    ratios, improvements, bar_lines = [], [], []
     for scenario in sorted({r.scenario for r in runs}):
         episodes: dict[str, tuple[float, float]] = {}
         algorithms = sorted({r.algorithm for r in runs if r.scenario == scenario})
@@ -462,6 +462,8 @@ def summary_table(runs: list[Run], baselines: dict | None = None) -> str:
             per, base = episodes["per_maddpg"], episodes["maddpg"]
             ratios.append(f"| {scenario} | {_ratio(per[0], base[0])} | {_ratio(per[1], base[1])} |")
         improvements += _improvement_lines(scenario, [r for r in runs if r.scenario == scenario], algorithms)
+        bar_lines += _bar_lines(scenario, [r for r in runs if r.scenario == scenario], algorithms,
+                                (baselines or {}).get(scenario, {}).get("olfati_saber"))
     table = "\n".join(rows)
     if ratios:
         table += (f"\n\n| scenario | PER-MADDPG / MADDPG IQM episodes to 90% | ... to success {SUCCESS_LEVEL} |"
@@ -470,7 +472,33 @@ def summary_table(runs: list[Run], baselines: dict | None = None) -> str:
         table += ("\n\nprobability of improvement over seeds [95% stratified-bootstrap interval]: P(a > b) for "
                   "success, return and connectivity, P(a < b) for the contact counts (lower is better)\n\n"
                   + "\n".join(improvements))
+    if bar_lines:
+        table += ("\n\nthe quality bar on the same fresh episodes (success, CCBRR, CCBRO no higher than "
+                  "Olfati-Saber's, connectivity): runs meeting all four criteria, and at least three\n\n"
+                  + "\n".join(bar_lines))
     return table
+
+
+def _bar_lines(scenario: str, runs: list[Run], algorithms: list[str], controller: dict[str, float] | None
+               ) -> list[str]:
+    """``- <scenario>, <algorithm>: whole bar k/n, >= 3 of 4 criteria m/n (criteria met by seed: ...)`` for the
+    runs evaluated on fresh episodes (``run.final``), against the controller's metrics on the same episodes.
+    Nothing without the controller's evaluation (``--eval-episodes 0``)."""
+    from flock_torchrl.metrics.quality_bar import QualityBar
+
+    if controller is None:
+        return []
+    lines = []
+    for algorithm in algorithms:
+        group = sorted((r for r in runs if r.algorithm == algorithm and r.final), key=lambda r: r.seed)
+        if not group:
+            continue
+        met = [sum(QualityBar.for_flock(_n_robots(r)).criteria(r.final, controller, scenario).values())
+               for r in group]
+        by_seed = ", ".join(f"{r.seed}: {m}" for r, m in zip(group, met))
+        lines.append(f"- {scenario}, {algorithm}: whole bar {sum(m == 4 for m in met)}/{len(group)}, >= 3 of 4 "
+                     f"criteria {sum(m >= 3 for m in met)}/{len(group)} (criteria met by seed: {by_seed})")
+    return lines
 
 
 def _improvement_lines(scenario: str, runs: list[Run], algorithms: list[str]) -> list[str]:
@@ -490,6 +518,15 @@ def _improvement_lines(scenario: str, runs: list[Run], algorithms: list[str]) ->
             lines.append(f"- {scenario}, {key}{note}: probability of improvement P({first} {sign} {second}) = "
                          f"{p.value:.2f} [{p.low:.2f}, {p.high:.2f}]")
     return lines
+
+
+def _n_robots(run: Run) -> int:
+    """The flock size of a run's env config (the simulator's default where the config does not set it)."""
+    from omegaconf import OmegaConf
+
+    from flock_torchrl.build import flocking_config
+
+    return flocking_config(OmegaConf.create(run.config["env"])).n_robots
 
 
 def _ratio(a: float, b: float) -> str:

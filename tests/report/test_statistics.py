@@ -101,6 +101,25 @@ def test_the_table_gives_iqm_intervals_and_probabilities_of_improvement():
     assert not any(line.startswith("- free, connectivity") for line in table.splitlines())  # nobody has it
 
 
+def test_the_table_counts_the_runs_that_meet_the_quality_bar_against_the_controller():
+    controller = {"success": 0.9, "ccbrr": 1.0, "ccbro": 0.80, "mdbrt": 0.0, "mdbrr": 0.0, "connectivity": 0.9,
+                  "episode_return": 0.0}
+    finals = {  # static: success >= 0.90, CCBRR <= 0.5, CCBRO <= the controller's 0.80, connectivity >= 0.95
+        0: {"success": 0.95, "ccbrr": 0.2, "ccbro": 0.70, "connectivity": 0.99},  # all four
+        1: {"success": 0.95, "ccbrr": 0.2, "ccbro": 0.81, "connectivity": 0.99},  # CCBRO above the controller's
+        2: {"success": 0.80, "ccbrr": 0.9, "ccbro": 0.70, "connectivity": 0.99},  # success and CCBRR missed
+        3: {"success": 0.90, "ccbrr": 0.5, "ccbro": 0.80, "connectivity": 0.95},  # all four, each at its limit
+    }
+    runs = [Run(Path(f"r{seed}"), "static", "per_maddpg", seed, config={"env": {"scenario": "static"}},
+                final={**metrics, "mdbrt": 0.0, "mdbrr": 0.0, "episode_return": 0.0})
+            for seed, metrics in finals.items()]
+    runs.append(Run(Path("r9"), "static", "per_maddpg", 9))  # not evaluated on the fresh episodes: not counted
+    table = summary_table(runs, {"static": {"olfati_saber": controller}})
+    assert ("- static, per_maddpg: whole bar 2/4, >= 3 of 4 criteria 3/4 (criteria met by seed: 0: 4, 1: 3, 2: 2, "
+            "3: 4)") in table.splitlines()
+    assert "quality bar" not in summary_table(runs)  # without the controller's evaluation, no verdict
+
+
 def test_one_algorithm_has_no_probability_of_improvement():
     table = summary_table([r for r in _runs() if r.algorithm == "maddpg"])
     assert "probability of improvement" not in table and "| free | maddpg | 3 |" in table
