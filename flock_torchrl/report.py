@@ -8,8 +8,10 @@ A run is any directory below the given paths that holds ``.hydra/config.yaml`` a
 runs are grouped by (scenario, algorithm) and aggregated over seeds as rliable does (Agarwal et al., 2021; see
 :mod:`flock_torchrl.metrics.aggregate`): the table gives, per scenario and algorithm, the number of runs and the
 interquartile mean ("IQM") of each final metric with its 95% stratified-bootstrap interval ``[lo, hi]``, and, where a
-scenario has two algorithms, the "probability of improvement" ``P(per_maddpg > maddpg)`` with its interval; the
-learning-curve figures draw the same IQM over seeds and the same interval as their band, and
+scenario has two algorithms, the "probability of improvement" ``P(per_maddpg > maddpg)`` with its interval; with
+``--eval-episodes`` (fresh episodes, the controller on the same ones), how many runs of each meet the whole quality
+bar (:class:`~flock_torchrl.metrics.quality_bar.QualityBar`) and how many at least three of its four criteria, with
+each seed's count; the learning-curve figures draw the same IQM over seeds and the same interval as their band, and
 ``sample_efficiency.png`` the IQM eval success and eval return against episodes (when some algorithm has two or
 more runs of a scenario: with one there is no interval). No interval leaves a metric's range (success in [0, 1],
 counts >= 0): a percentile interval of an IQM lies between the lowest and the highest seed.
@@ -370,8 +372,8 @@ def evaluate_finals(
 ) -> dict[str, dict[str, dict[str, float]]]:
     """Evaluates every run's policy and both baselines on the same fresh episodes; returns the baselines.
 
-    ``checkpoint`` picks ``last.pt`` or ``best.pt`` (the highest in-training eval return; a run without one
-    uses ``last.pt``). A run without a readable checkpoint (missing, still being written, damaged) or whose env
+    ``checkpoint`` picks ``last.pt`` or ``best.pt`` (the checkpoint the trainer kept by ``train.best_by``: by
+    default the most quality-bar criteria on its validation episodes; a run without one uses ``last.pt``). A run without a readable checkpoint (missing, still being written, damaged) or whose env
     config does not build keeps its last in-training evaluation, with a warning naming it.
     """
     from omegaconf import OmegaConf
