@@ -230,22 +230,12 @@ class BatchedMADDPGUpdate:
     def _stacked(
         self, name: str, agent_tensors: Sequence[Sequence[torch.Tensor]], *, requires_grad: bool = False
     ) -> list[torch.Tensor]:
-        """The agents' tensors stacked per parameter position, ``[N, *shape]`` each (copies, in reused buffers).
-
-        All positions are copied by one ``cat`` into one buffer (position-major, then agent) and viewed from it:
-        one call instead of a ``stack`` per position (5 calls a round instead of 30).
-        """
-        by_position = list(zip(*agent_tensors, strict=True))
-        first = by_position[0][0]
-        total = sum(len(tensors) * tensors[0].numel() for tensors in by_position)
-        flat = self._workspace.buffer(f"params/{name}", (total,), first)
+        """The agents' tensors stacked per parameter position, ``[N, *shape]`` each (copies, in reused buffers)."""
+        stacks = []
         with torch.no_grad():
-            torch.cat([tensor.reshape(-1) for tensors in by_position for tensor in tensors], out=flat)
-        stacks, offset = [], 0
-        for tensors in by_position:
-            size = len(tensors) * tensors[0].numel()
-            stacks.append(flat[offset : offset + size].view(len(tensors), *tensors[0].shape))
-            offset += size
+            for position, tensors in enumerate(zip(*agent_tensors, strict=True)):
+                out = self._workspace.buffer(f"params/{name}/{position}", (len(tensors), *tensors[0].shape), tensors[0])
+                stacks.append(torch.stack(tensors, out=out))
         return [stack.detach().requires_grad_() for stack in stacks] if requires_grad else stacks
 
     def _joint(self, name: str, observation: torch.Tensor, action: torch.Tensor, shared: bool) -> torch.Tensor:

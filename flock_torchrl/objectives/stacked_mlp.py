@@ -229,16 +229,9 @@ class StackedMLP:
             if param_grads:
                 if bias is not None:
                     grads.append(torch.sum(grad, 1, out=target("bias", bias.shape)))
-                # (x^T g)^T, a transposed view: MKL runs x^T g faster than g^T x (0.25 vs 0.41 ms at [3, 1024, 39]
-                # inputs and 64 outputs, 0.83 vs 0.93 at 123 inputs, equal at 64)
-                transposed = (weight.shape[0], weight.shape[2], weight.shape[1])
-                grads.append(torch.bmm(x.transpose(1, 2), grad, out=target("weight", transposed)).transpose(1, 2))
+                grads.append(torch.bmm(grad.transpose(1, 2), x, out=target("weight", weight.shape)))
             if input_grad or position > 0:
-                shape = (*grad.shape[:-1], weight.shape[-1])
-                if weight.shape[1] == 1:  # a value head: an outer product, 3x faster as a broadcast product
-                    grad = torch.mul(grad, weight, out=target("input", shape))
-                else:
-                    grad = torch.bmm(grad, weight, out=target("input", shape))
+                grad = torch.bmm(grad, weight, out=target("input", (*grad.shape[:-1], weight.shape[-1])))
                 owned = True
         grads.reverse()
         return grads, grad if input_grad else None
