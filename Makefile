@@ -9,11 +9,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	# bytecode compiled on every core (pip compiles file by file; PYTHONDONTWRITEBYTECODE=1 environments never
-	# write it at import). A file that does not compile (torch ships some for newer Pythons) is skipped: it is
-	# imported from source, or never
-	$(PY) -m pip install --quiet --no-compile -e '.[test,bench,sweep,deploy]'
-	$(PY) -m compileall -q -j 0 $(VENV)/lib > /dev/null || true
+	$(PY) -m pip install --quiet -e '.[test,bench,sweep,deploy]'
 	touch $(STAMP)
 
 setup: $(STAMP)
