@@ -161,11 +161,13 @@ def test_per_agent_tensors_stay_the_only_state_through_reloads_and_sequential_ro
     assert all(p.grad is None for p in after)
 
 
-def test_step_stacked_is_each_agents_own_optimizer_step_bit_for_bit() -> None:
-    """One optimizer call over every agent's tensors (sharing the agents' states) equals N per-agent steps exactly."""
+@pytest.mark.parametrize("fused", [False, True])
+def test_step_stacked_is_each_agents_own_optimizer_step_bit_for_bit(fused: bool) -> None:
+    """One optimizer over the stacked parameters (the agents' states stacked) equals N per-agent steps exactly:
+    torch's default per-tensor Adam against its multi-tensor form on the stacks, and fused Adam."""
     grads_of = {}
     for name in ("joint", "per_agent"):
-        loss, optimizers, _ = make_parts(fused=True, max_grad_norm=None)
+        loss, optimizers, _ = make_parts(fused=fused, max_grad_norm=None)
         torch.manual_seed(1)
         for step in range(3):
             grads = [torch.randn(N, *p.shape) for p in optimizers.critic_params[0]]
