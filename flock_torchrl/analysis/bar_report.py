@@ -13,8 +13,8 @@ and for a policy trained with more than three robots (``QualityBar.for_flock``),
 CCBRR ≤ 1.0 and connectivity ≥ 0.90.
 
 Prints a Markdown table with a pass/fail cell per criterion and writes ``benchmarks/results/quality_bar.json``
-(below the working directory). A checkpoint other than the shipped one can be checked with
-``--checkpoint SCENARIO=PATH``.
+(below the working directory), the shipped policies' record. A checkpoint other than the shipped one can be checked
+with ``--checkpoint SCENARIO=PATH``; its JSON is written only where ``--out`` says (never over that record).
 
 ``--sets K`` then repeats the check on K more fresh sets of as many episodes (env seeds ``--sets-seed`` onwards,
 used nowhere else): how often each criterion holds on other episodes than the test ones, and the learned CCBRO
@@ -38,6 +38,7 @@ from pathlib import Path
 import torch
 
 from flock_torchrl.evaluation import evaluate_baseline_for, evaluate_checkpoint, resolve_checkpoint
+from flock_torchrl.files import write_text_atomically
 from flock_torchrl.metrics import QualityBar
 from flock_torchrl.checkpoint import load_checkpoint
 
@@ -128,7 +129,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="the scenarios to check (default: all three)")
     parser.add_argument("--sets", type=int, default=0, help="repeat on this many more fresh episode sets")
     parser.add_argument("--sets-seed", type=int, default=7001, help="env seed of the first extra set")
-    parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--out", type=Path, default=None,
+                        help=f"JSON output (default {RESULTS} for the shipped policies; none with --checkpoint)")
     args = parser.parse_args(argv)
     if args.episodes < 1 or args.sets < 0:
         parser.error(f"--episodes must be >= 1 and --sets >= 0, got {args.episodes} and {args.sets}")
@@ -149,8 +151,9 @@ def main(argv: list[str] | None = None) -> int:
         out["repeated"] = {s: repeated_sets(s, c, args.episodes, seeds) for s, c in checkpoints.items()}
         out["repeated_markdown"] = sets_table(out["repeated"])
         print("\n" + out["repeated_markdown"])
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=2) + "\n")
+    destination = args.out if args.out is not None else (None if args.checkpoint else RESULTS)
+    if destination is not None:
+        write_text_atomically(destination, json.dumps(out, indent=2) + "\n", what="quality bar JSON")
     return 0
 
 

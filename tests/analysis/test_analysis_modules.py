@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import runpy
 import sys
+import json
 from pathlib import Path
 
 import pytest
@@ -26,3 +27,16 @@ def test_default_outputs_stay_where_they_were():
     assert bar_report.RESULTS == Path("benchmarks/results/quality_bar.json")
     assert baseline_metrics.RESULTS == Path("benchmarks/results/baseline_metrics.json")
     assert baseline_metrics.FIGURES == Path("docs/figures")
+
+
+def test_the_bar_report_of_another_checkpoint_leaves_the_shipped_record_alone(tmp_path, monkeypatch, capsys):
+    """With --checkpoint, the JSON goes where --out says, and nowhere without it (not over quality_bar.json)."""
+    from flock_torchrl.analysis import bar_report
+
+    monkeypatch.chdir(tmp_path)
+    args = ["--scenarios", "static", "--episodes", "2", "--checkpoint", "static=pretrained:static_per_maddpg"]
+    assert bar_report.main(args) == 0
+    assert "| static |" in capsys.readouterr().out
+    assert not (tmp_path / bar_report.RESULTS).exists()
+    assert bar_report.main([*args, "--out", "mine.json"]) == 0
+    assert json.loads((tmp_path / "mine.json").read_text())["results"]["static"]["learned"]["episodes"] == 2
