@@ -25,6 +25,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -34,9 +35,17 @@ RESULTS = REPO / "benchmarks" / "results" / "compare_revisions.json"
 def worktree(label: str, revision: str, root: Path) -> Path:
     """A detached checkout of ``revision`` under ``root``, in a folder named ``label``."""
     path = root / label
-    subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "--force", str(path), revision],
-                   check=True, capture_output=True)
+    done = subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "--force", str(path), revision],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        raise ValueError(f"cannot check out revision {revision!r}: {done.stderr.strip().splitlines()[-1]}")
     return path
+
+
+def _remove(trees: Iterable[Path], root: Path) -> None:
+    for tree in trees:
+        subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(tree)], capture_output=True)
+    shutil.rmtree(root, ignore_errors=True)
 
 
 def run_pair(trees: dict[str, Path], cores: dict[str, int], args: list[str], out: Path) -> dict[str, dict]:
@@ -80,9 +89,11 @@ def main(argv: list[str] | None = None) -> int:
     if os.cpu_count() is None or os.cpu_count() < 2 or shutil.which("taskset") is None:
         parser.error("needs two cores and taskset")
     root = Path(tempfile.mkdtemp(prefix="revisions_", dir=args.workdir))
-    trees = {label: worktree(label, revision, root) for label, revision in (("a", args.a), ("b", args.b))}
+    trees: dict[str, Path] = {}
     rows = []
     try:
+        for label, revision in (("a", args.a), ("b", args.b)):
+            trees[label] = worktree(label, revision, root)
         for pair in range(args.pairs):
             cores = {"a": pair % 2, "b": 1 - pair % 2}
             results = run_pair(trees, cores, theirs, root)
@@ -93,10 +104,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"pair {pair + 1}/{args.pairs} (cores {cores}): round {b_round:.2f} vs {a_round:.2f} ms "
                   f"({b_round / a_round:.3f}x), update {b_update:.2f} vs {a_update:.2f} ms "
                   f"({b_update / a_update:.3f}x)", flush=True)
+    except ValueError as error:  # a revision git cannot check out
+        print(f"compare_revisions: {error}", file=sys.stderr)
+        return 2
     finally:
-        for tree in trees.values():
-            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(tree)], capture_output=True)
-        shutil.rmtree(root, ignore_errors=True)
+        _remove(trees.values(), root)
     summary = {key: statistics.median(row[key] for row in rows) for key in ("round_ratio", "update_ratio")}
     print(f"\n| {args.b} / {args.a} | median over {len(rows)} pairs | pairs |\n|---|---:|---|")
     for key in ("round_ratio", "update_ratio"):

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -54,3 +55,15 @@ def test_one_pair_is_refused_naming_the_value(capsys) -> None:
     with pytest.raises(SystemExit):
         _script().main(["v1", "v2", "--pairs", "1"])
     assert "--pairs must be at least 2 (one per core order), got 1" in capsys.readouterr().err
+
+
+def test_a_revision_git_cannot_check_out_is_one_line_naming_it_and_leaves_no_worktree(monkeypatch, capsys) -> None:
+    script = _script()
+    monkeypatch.setattr(script.shutil, "which", lambda name: f"/usr/bin/{name}")
+    monkeypatch.setattr(script.os, "cpu_count", lambda: 2)
+    before = subprocess.run(["git", "-C", str(script.REPO), "worktree", "list"], capture_output=True, text=True).stdout
+    assert script.main(["HEAD", "no-such-revision-xyz", "--pairs", "2"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "'no-such-revision-xyz'" in err
+    after = subprocess.run(["git", "-C", str(script.REPO), "worktree", "list"], capture_output=True, text=True).stdout
+    assert after == before
