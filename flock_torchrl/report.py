@@ -373,8 +373,9 @@ def evaluate_finals(
     """Evaluates every run's policy and both baselines on the same fresh episodes; returns the baselines.
 
     ``checkpoint`` picks ``last.pt`` or ``best.pt`` (the checkpoint the trainer kept by ``train.best_by``: by
-    default the most quality-bar criteria on its validation episodes; a run without one uses ``last.pt``). A run without a readable checkpoint (missing, still being written, damaged) or whose env
-    config does not build keeps its last in-training evaluation, with a warning naming it.
+    default the most quality-bar criteria on its validation episodes; a run without one uses ``last.pt``). A run
+    without a readable checkpoint (missing, still being written, damaged) or whose env config does not build keeps
+    its last in-training evaluation, with a warning naming it.
     """
     from omegaconf import OmegaConf
     from omegaconf.errors import OmegaConfBaseException
