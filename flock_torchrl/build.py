@@ -13,6 +13,7 @@ from torchrl.data.replay_buffers.scheduler import LinearScheduler
 from flock_torchrl.config.validate import SET_MODELS, model_name
 from flock_torchrl.envs import FlockingConfig, FlockingEnv
 from flock_torchrl.modules import AnnealedGaussianNoise, make_maddpg_actor, make_maddpg_critic
+from flock_torchrl.modules.local_critic import make_local_critic
 from flock_torchrl.modules.set_networks import make_set_actor, make_set_critic
 from flock_torchrl.objectives import BatchedMADDPGUpdate, MADDPGLoss, MADDPGOptimizers
 from flock_torchrl.replay import GatherTensorStorage
@@ -60,7 +61,9 @@ def make_loss(cfg: DictConfig, env: FlockingEnv) -> MADDPGLoss:
     """Actors, centralized critics and the MADDPG loss (with target networks) for ``env``'s specs.
 
     ``model.name`` picks the networks: ``mlp`` (per-robot MLPs, shared with ``algorithm.parameter_sharing``) or
-    ``deepsets`` (one set actor and one pooled critic for every robot, whatever their number).
+    ``deepsets`` (one set actor and one pooled critic for every robot, whatever their number) or ``local`` (the set
+    actor on the local observation and a critic over each robot's nearest robots: a cost per robot that does not
+    grow with N).
     """
     action_spec = env.full_action_spec["agents", "action"]
     action_spec = action_spec[0] if action_spec.ndim > 2 else action_spec
@@ -100,9 +103,13 @@ def _set_networks(cfg: DictConfig, env: FlockingEnv, action_spec: TensorSpec) ->
                 "head_depth": network.depth, "head_cells": network.num_cells,
                 "activation_class": _activation(network.activation), "device": env.device}
 
-    rho_c = env.config.rho_c
-    actor = make_set_actor(action_spec, rho_c=rho_c, **widths(cfg.model.actor))
-    critic = make_set_critic(action_spec.shape[-1], rho_c=rho_c, **widths(cfg.model.critic))
+    rho_c, slots = env.config.rho_c, env.config.observed_neighbours
+    actor = make_set_actor(action_spec, rho_c=rho_c, neighbour_slots=slots, **widths(cfg.model.actor))
+    if model_name(cfg) == "local":
+        critic = make_local_critic(action_spec.shape[-1], rho_c=rho_c, neighbours=cfg.model.critic_neighbours,
+                                   neighbour_slots=slots, **widths(cfg.model.critic))
+    else:
+        critic = make_set_critic(action_spec.shape[-1], rho_c=rho_c, **widths(cfg.model.critic))
     return actor, critic
 
 

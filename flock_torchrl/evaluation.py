@@ -72,7 +72,8 @@ def layout_difference(trained: FlockingConfig, actual: FlockingConfig, where: st
     and of obstacles (``n_obstacles`` or the scenario's default) fix its size, and the order its layout (one
     obstacle or none: the same layout either way). ``where`` names ``actual`` in the message. A ``set_model``
     (``model=deepsets``) reads the blocks as sets: it needs only their format, the same in every env of this
-    version, so any numbers of robots and obstacles and any order fit it.
+    version, so any numbers of robots and obstacles and any order fit it. The other robots' layout
+    (``observed_neighbours``: every robot, or the K nearest) must be the one trained with, for every model.
 
     Examples:
         >>> message = layout_difference(FlockingConfig(scenario="free"), FlockingConfig(scenario="static"), "env=static")
@@ -83,6 +84,10 @@ def layout_difference(trained: FlockingConfig, actual: FlockingConfig, where: st
         >>> layout_difference(FlockingConfig(n_robots=6), FlockingConfig(n_robots=10), set_model=True) is None
         True
     """
+    if trained.observed_neighbours != actual.observed_neighbours:
+        return (f"was trained with observed_neighbours={trained.observed_neighbours}; {where} has "
+                f"observed_neighbours={actual.observed_neighbours}: the observation layouts differ (override "
+                f"env.observed_neighbours={'null' if trained.observed_neighbours is None else trained.observed_neighbours})")
     if set_model:
         return None
     if trained.n_robots != actual.n_robots:

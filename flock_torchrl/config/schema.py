@@ -76,14 +76,17 @@ SetEncoderSchema = derive_schema(SetEncoderSize, "SetEncoderSchema")  # model=de
 
 @dataclass
 class ModelSchema:
-    """``name`` picks the networks: ``mlp`` (per-robot MLPs over the flat observation, the paper's) or ``deepsets``
-    (one permutation-invariant actor and critic for every robot, any number of robots); ``actor`` / ``critic``
-    are the MLPs, or the heads on top of the pooled sets for ``deepsets``, which also needs ``set_encoder``."""
+    """``name`` picks the networks: ``mlp`` (per-robot MLPs over the flat observation, the paper's), ``deepsets``
+    (one permutation-invariant actor and critic for every robot, any number of robots) or ``local`` (the same
+    actor on the local observation, and a critic that reads each robot's ``critic_neighbours`` nearest robots);
+    ``actor`` / ``critic`` are the MLPs, or the heads on top of the pooled sets for the set models, which also
+    need ``set_encoder``."""
 
     name: str = "mlp"
     actor: NetworkSchema = field(default_factory=NetworkSchema)  # type: ignore[valid-type]
     critic: NetworkSchema = field(default_factory=NetworkSchema)  # type: ignore[valid-type]
     set_encoder: Optional[SetEncoderSchema] = None  # type: ignore[valid-type]
+    critic_neighbours: Optional[int] = None  # model=local only (conf/model/local.yaml sets it)
 
 
 def derive_target_schema(target: type, name: str, arguments: tuple[str, ...]) -> type:

@@ -20,7 +20,7 @@ CHOICES = {
     "policy": ("maddpg", "olfati_saber", "random"),
     "train.best_by": ("bar", "return"),
 }
-SET_MODELS = ("deepsets",)  # networks over sets: one set of weights for every robot, any number of robots
+SET_MODELS = ("deepsets", "local")  # networks over sets: one set of weights for every robot, any number of robots
 POSITIVE_INTS = ("env.num_envs", "replay.capacity", "train.episodes", "train.eval_every", "train.eval_episodes",
                  "train.checkpoint_every", "eval.episodes", "eval.num_envs")
 NON_NEGATIVE_INTS = ("train.keep_checkpoints",)
@@ -66,7 +66,7 @@ def group_choices() -> dict[str, tuple[str, ...]]:
 
     Examples:
         >>> group_choices()["model.name"]
-        ('deepsets', 'mlp')
+        ('deepsets', 'local', 'mlp')
     """
     from flock_torchrl.hydra_app import config_dir  # hydra_app registers this package's schema: import it late
 
@@ -96,6 +96,7 @@ def check_model(cfg: DictConfig) -> None:
     """
     name = model_name(cfg)
     encoder = OmegaConf.select(cfg, "model.set_encoder")
+    _check_local_model(cfg, name)
     if name not in SET_MODELS:
         if encoder is not None:
             raise ValueError(f"config key model.set_encoder is read by model={'|'.join(SET_MODELS)} only, "
@@ -108,6 +109,25 @@ def check_model(cfg: DictConfig) -> None:
     if not OmegaConf.select(cfg, "algorithm.parameter_sharing", default=True):
         raise ValueError(f"model={name} shares one actor and one critic over all robots, but "
                          "algorithm.parameter_sharing=false: drop the override")
+
+
+def _check_local_model(cfg: DictConfig, name: str) -> None:
+    """model=local needs the env's local observation and ``model.critic_neighbours``; no other model reads either
+    (the pooled critic of model=deepsets reads every robot's block of the full layout)."""
+    observed = OmegaConf.select(cfg, "env.observed_neighbours")
+    critic_neighbours = OmegaConf.select(cfg, "model.critic_neighbours")
+    if name == "local":
+        if observed is None:
+            raise ValueError("model=local reads the local observation: set env.observed_neighbours (e.g. 6)")
+        if critic_neighbours is None or critic_neighbours < 1:
+            raise ValueError(f"config key model.critic_neighbours={critic_neighbours!r} must be an int >= 1 for "
+                             "model=local")
+        return
+    if critic_neighbours is not None:
+        raise ValueError(f"config key model.critic_neighbours is read by model=local only, not model={name}: drop it")
+    if name == "deepsets" and observed is not None:
+        raise ValueError(f"model=deepsets's pooled critic reads every robot, but env.observed_neighbours={observed}: "
+                         "use model=local, or drop the override")
 
 
 def check_device(device: str) -> None:

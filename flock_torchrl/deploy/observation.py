@@ -31,15 +31,18 @@ def robot_observation(
     rho_c: float,
     rho_p: float,
     nearest_first: bool = True,
+    neighbour_slots: int | None = None,
 ) -> np.ndarray:
-    """Robot ``robot``'s observation, float32 ``[6 + 4 (N - 1) + 5 M]``.
+    """Robot ``robot``'s observation, float32 ``[6 + 4 (N - 1) + 5 M]`` (``[6 + 5 K + 5 M]`` with ``neighbour_slots``).
 
     Layout: own position (2), own velocity (2), target minus own position (2), the other robots' positions
     relative to it (2 (N - 1), ids increasing), their velocities relative to its own (2 (N - 1)), then one block
     per obstacle slot: relative position (2), relative velocity (2), perceived flag (1), zeros where not
     perceived. With ``nearest_first`` (the env's ``obstacle_order=nearest``, the default) the perceived
     obstacles fill the slots nearest first (equally near ones by index), the others follow by index; otherwise
-    slot k holds obstacle k.
+    slot k holds obstacle k. With ``neighbour_slots`` K (the env's ``observed_neighbours``, the local layout) the
+    other robots' part is instead K blocks (relative position, relative velocity, 1) of the K nearest other
+    robots, nearest first, zeros where the flock has fewer.
 
     Args:
         robot: this robot's id ``i`` in ``[0, N)``.
@@ -49,6 +52,7 @@ def robot_observation(
             those this robot perceives enter the observation).
         rho_c: communication range (the env's ``rho_c``).  rho_p: sensing range (the env's ``rho_p``).
         nearest_first: the obstacle order the policy was trained with.
+        neighbour_slots: the env's ``observed_neighbours`` the policy was trained with (``None``: every robot).
 
     Examples:
         >>> pos = np.array([[0.0, 0.0], [0.1, 0.0], [1.0, 1.0]])
@@ -71,10 +75,24 @@ def robot_observation(
     if nearest_first:
         key = np.where(seen, distance, np.inf)
         blocks = blocks[np.argsort(key, kind="stable")]
+    if neighbour_slots is None:
+        robots = [(robot_pos[others] - own_pos).reshape(-1), (robot_vel[others] - own_vel).reshape(-1)]
+    else:
+        robots = [_nearest_robots(robot, robot_pos, robot_vel, neighbour_slots).reshape(-1)]
     return np.concatenate([
-        own_pos, own_vel, np.asarray(target_pos, np.float32) - own_pos,
-        (robot_pos[others] - own_pos).reshape(-1), (robot_vel[others] - own_vel).reshape(-1), blocks.reshape(-1),
+        own_pos, own_vel, np.asarray(target_pos, np.float32) - own_pos, *robots, blocks.reshape(-1),
     ]).astype(np.float32)
+
+
+def _nearest_robots(robot: int, robot_pos: np.ndarray, robot_vel: np.ndarray, slots: int) -> np.ndarray:
+    """The local layout's ``[slots, 5]`` blocks of ``robot``'s nearest others, nearest first, zero-padded."""
+    offsets, rel_vel = robot_pos - robot_pos[robot], robot_vel - robot_vel[robot]
+    distance = np.linalg.norm(offsets, axis=-1)
+    distance[robot] = np.inf
+    nearest = np.argsort(distance, kind="stable")[: min(slots, robot_pos.shape[0] - 1)]
+    blocks = np.zeros((slots, 5), np.float32)
+    blocks[: nearest.size] = np.concatenate([offsets[nearest], rel_vel[nearest], np.ones((nearest.size, 1))], -1)
+    return blocks
 
 
 def _perceived(robot: int, robot_pos: np.ndarray, obstacle_pos: np.ndarray, rho_c: float, rho_p: float) -> np.ndarray:

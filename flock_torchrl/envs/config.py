@@ -105,7 +105,9 @@ class FlockingConfig:
     (0 / 5 / 5). ``obstacle_order`` is the order of the obstacle blocks in each robot's observation: ``"nearest"``
     (perceived obstacles nearest first, unseen ones last; the training default) or ``"index"`` (obstacle k in
     slot k, the paper's layout, and that of checkpoints of format version 1 whose config lacks the key: they are
-    migrated on load, see :func:`flock_torchrl.checkpoint.migrate`).
+    migrated on load, see :func:`flock_torchrl.checkpoint.migrate`). ``observed_neighbours`` chooses the other
+    robots' part: every other robot (``None``, the paper's) or the ``K`` nearest (a local observation of a size
+    independent of N, :func:`flock_torchrl.envs.perception.nearest_robots`).
 
     Examples:
         >>> FlockingConfig(scenario="free").num_obstacles
@@ -147,6 +149,10 @@ class FlockingConfig:
     # (ours) nearest: one slot learns to avoid whichever obstacle is closest; at 20k episodes it cut CCBRO by 15-20%
     # at the same success (docs/history/reward_rounds.md §9). index: obstacle k in slot k, the paper's fixed layout.
     obstacle_order: str = "nearest"
+    # (ours) None: robot i observes every other robot, ids increasing (the paper's layout, 4 (N - 1) features). K:
+    # its K nearest other robots, nearest first, 5 features each (relative position, relative velocity, a present
+    # flag; zeros in the slots of a flock with fewer than K others): an observation whose size does not grow with N
+    observed_neighbours: int | None = None
     reward: RewardConfig = field(default_factory=RewardConfig)  # eq. (12)-(17): the tuned preset's weights
 
     @property
@@ -205,6 +211,8 @@ class FlockingConfig:
             raise ValueError(
                 f"unknown {prefix}obstacle_order {self.obstacle_order!r}; expected one of {list(OBSTACLE_ORDERS)}"
             )
+        if self.observed_neighbours is not None:
+            _check_int(self.observed_neighbours, f"{prefix}observed_neighbours", 1, "or None")
         if self.rho_p <= self.rho_o:
             raise ValueError(
                 f"{prefix}rho_p ({self.rho_p}) must be > rho_o ({self.rho_o}): the paper requires ρ_p > ρ_o"

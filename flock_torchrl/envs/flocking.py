@@ -204,7 +204,7 @@ class FlockingEnv(EnvBase):
     def _make_specs(self) -> None:
         b, n, m, dev = self.num_envs, self.n_robots, self.n_obstacles, self.device
         force = self.config.max_force
-        obs_dim = observation_dim(n, m)
+        obs_dim = observation_dim(n, m, self.config.observed_neighbours)
         info = Composite(
             {key: Unbounded(shape=(b, n, 1), device=dev) for key in REWARD_TERM_KEYS}, shape=(b, n), device=dev
         )

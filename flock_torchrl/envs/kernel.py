@@ -21,6 +21,7 @@ from flock_torchrl.envs.perception import (
     build_observation,
     communication_graph,
     nearest_first,
+    nearest_robots,
     pairwise_offsets,
     shared_perception,
 )
@@ -91,9 +92,11 @@ def observe(world: WorldState, geo: dict[str, torch.Tensor], topology: Topology,
     adjacency = communication_graph(geo["robot_dist"], config.rho_c, topology.not_self)
     seen = shared_perception(adjacency, geo["obstacle_dist"], config.rho_p)
     slots = nearest_first(geo["obstacle_dist"], seen, topology.obstacle_pairs) if config.obstacle_order == "nearest" else None
+    k = config.observed_neighbours
+    neighbours = None if k is None else nearest_robots(geo["robot_dist"], topology.not_self, k)
     return build_observation(
         world.pos, world.vel, geo["target_offsets"], geo["robot_offsets"], geo["obstacle_offsets"],
-        world.obstacle_vel, seen, topology.others, slots,
+        world.obstacle_vel, seen, topology.others, slots, neighbours, k,
     )
 
 

@@ -139,6 +139,45 @@ def place_in_slots(block: torch.Tensor, slots: torch.Tensor) -> torch.Tensor:
     return torch.stack(placed, dim=1)
 
 
+def nearest_robots(robot_dist: torch.Tensor, not_self: torch.Tensor, k: int) -> torch.Tensor:
+    """Per robot, the ids of its ``min(k, N - 1)`` nearest other robots, nearest first (equally near ones by id):
+    ``[N, min(k, N-1), B]``.
+
+    Args:
+        robot_dist: ``[N, N, B]`` pairwise distances.  not_self: ``[N, N, 1]`` bool, off-diagonal.  k: how many.
+
+    Examples:
+        >>> import torch
+        >>> x = torch.tensor([0.0, 0.3, 0.1, 1.0])  # four robots on a line, one env
+        >>> dist = (x[None, :] - x[:, None]).abs().unsqueeze(-1)
+        >>> nearest_robots(dist, ~torch.eye(4, dtype=torch.bool).unsqueeze(-1), 2).squeeze(-1).tolist()
+        [[2, 1], [2, 0], [0, 1], [1, 2]]
+    """
+    n, k = robot_dist.shape[0], min(k, robot_dist.shape[0] - 1)
+    others = robot_dist.masked_fill(~not_self, float("inf"))
+    if others.dtype == torch.float32 and n <= 1 << 16:
+        # Equally near robots by id, as a stable sort orders them, at topk's cost (a stable sort takes 2-3x as
+        # long): a non-negative float32's bits order as an int32 does, so (bits << 16) | j is a unique integer key.
+        ids = torch.arange(n, device=others.device).view(1, n, 1)
+        key = (others.view(torch.int32).to(torch.int64) << 16) | ids
+        return key.topk(k, dim=1, largest=False, sorted=True).indices
+    return others.sort(dim=1, stable=True).indices[:, :k]
+
+
+def neighbour_block(robot_offsets: torch.Tensor, robot_vel: torch.Tensor, neighbours: torch.Tensor,
+                    slots: int) -> torch.Tensor:
+    """The local layout's other-robot part ``[N, 5 slots, B]``: per slot (relative position, relative velocity,
+    present flag) of the robot in ``neighbours`` (``[N, K, B]``, :func:`nearest_robots`), zeros past ``K``."""
+    n, k, b = neighbours.shape
+    index = neighbours.unsqueeze(2).expand(n, k, 2, b)
+    rel_pos = robot_offsets.gather(1, index)
+    rel_vel = robot_vel.unsqueeze(0).expand(n, n, 2, b).gather(1, index) - robot_vel.unsqueeze(1)
+    block = torch.cat([rel_pos, rel_vel, rel_pos.new_ones(n, k, 1, b)], dim=2)  # [N, K, 5, B]
+    if slots > k:  # a flock with fewer than `slots` others: the empty slots are zeros, present flag 0
+        block = torch.cat([block, block.new_zeros(n, slots - k, 5, b)], dim=1)
+    return block.reshape(n, -1, b)
+
+
 def build_observation(
     robot_pos: torch.Tensor,
     robot_vel: torch.Tensor,
@@ -149,6 +188,8 @@ def build_observation(
     seen: torch.Tensor,
     others: torch.Tensor,
     slots: torch.Tensor | None = None,
+    neighbours: torch.Tensor | None = None,
+    neighbour_slots: int | None = None,
 ) -> torch.Tensor:
     """Robot-centric observation ``[B, N, obs_dim]`` from env-last inputs.
 
@@ -157,7 +198,9 @@ def build_observation(
     then for every obstacle k its relative position (2), relative velocity (2) and a seen flag (1).
     Unseen obstacles are all zeros, so an observation never holds what its robot cannot perceive.
     With ``slots`` (``[N, M, B]``, e.g. :func:`nearest_first`) robot i's obstacle k goes to slot ``slots[i, k]``
-    (a permutation of ``0..M-1`` per robot and env).
+    (a permutation of ``0..M-1`` per robot and env). With ``neighbour_slots`` K (the local layout) the other
+    robots' part is instead K blocks of (relative position, relative velocity, present flag) of the robots in
+    ``neighbours`` (:func:`nearest_robots`), nearest first, zeros in the slots past the flock's ``N - 1``.
 
     Args:
         robot_pos, robot_vel, target_offsets: ``[N, 2, B]``.
@@ -165,24 +208,29 @@ def build_observation(
         obstacle_vel: ``[M, 2, B]``.  seen: ``[N, M, B]`` bool.  others: :func:`other_pair_index`.
     """
     n, _, b = robot_pos.shape
-    rel_vel = pairwise_offsets(robot_vel, robot_vel)
-    other_pos = robot_offsets.reshape(n * n, 2, b).index_select(0, others).reshape(n, -1, b)
-    other_vel = rel_vel.reshape(n * n, 2, b).index_select(0, others).reshape(n, -1, b)
+    if neighbour_slots is None:
+        rel_vel = pairwise_offsets(robot_vel, robot_vel)
+        other_pos = robot_offsets.reshape(n * n, 2, b).index_select(0, others).reshape(n, -1, b)
+        other_robots = [other_pos, rel_vel.reshape(n * n, 2, b).index_select(0, others).reshape(n, -1, b)]
+    else:
+        other_robots = [neighbour_block(robot_offsets, robot_vel, neighbours, neighbour_slots)]
     seen_f = seen.to(robot_pos.dtype).unsqueeze(2)  # [N, M, 1, B]
     obstacle_rel_vel = pairwise_offsets(robot_vel, obstacle_vel)
     obstacle_block = torch.cat([obstacle_offsets * seen_f, obstacle_rel_vel * seen_f, seen_f], dim=2)
     if slots is not None:
         obstacle_block = place_in_slots(obstacle_block, slots)
     features = torch.cat(
-        [robot_pos, robot_vel, target_offsets, other_pos, other_vel, obstacle_block.reshape(n, -1, b)], dim=1
+        [robot_pos, robot_vel, target_offsets, *other_robots, obstacle_block.reshape(n, -1, b)], dim=1
     )  # [N, F, B]
     # One 2-D transpose to the public layout is the cheapest way back to [B, N, F].
     return features.reshape(-1, b).t().contiguous().reshape(b, n, -1)
 
 
-def observation_dim(n_robots: int, n_obstacles: int) -> int:
-    """Size of :func:`build_observation`'s last dimension."""
-    return 6 + 4 * (n_robots - 1) + 5 * n_obstacles
+def observation_dim(n_robots: int, n_obstacles: int, neighbour_slots: int | None = None) -> int:
+    """Size of :func:`build_observation`'s last dimension: ``6 + 4 (N - 1) + 5 M``, or ``6 + 5 K + 5 M`` with K
+    ``neighbour_slots`` (the local layout)."""
+    robots = 4 * (n_robots - 1) if neighbour_slots is None else 5 * neighbour_slots
+    return 6 + robots + 5 * n_obstacles
 
 
 def perceived_obstacles(

@@ -41,6 +41,7 @@ __all__ = [
 OWN_FEATURES = 6  # own position (2), own velocity (2), target minus own position (2)
 NEIGHBOUR_FEATURES = 4  # relative position (2), relative velocity (2) of one other robot
 OBSTACLE_FEATURES = 5  # relative position (2), relative velocity (2), seen flag (1) of one obstacle
+SLOT_FEATURES = 5  # the local layout's robot slot: relative position (2), relative velocity (2), present flag (1)
 POOLINGS = ("mean", "max", "mean_max")
 
 
@@ -50,8 +51,10 @@ class ObservationSets:
 
     Attributes:
         own: ``[*B, N, 6]``, each robot's own features.
-        neighbours: ``[*B, N, N-1, 4]``, robot i's view of robot j (j != i, increasing).
-        neighbour_mask: ``[*B, N, N-1]``, whether j is within the communication range of i.
+        neighbours: ``[*B, N, N-1, 4]``, robot i's view of robot j (j != i, increasing); in the local layout
+            ``[*B, N, K, 4]``, its K nearest others.
+        neighbour_mask: ``[*B, N, N-1]`` (``[*B, N, K]``), whether j is present and within the communication range
+            of i.
         obstacles: ``[*B, N, M, 5]``, robot i's obstacle blocks (zeros where unseen).
         obstacle_mask: ``[*B, N, M]``, whether robot i perceives the obstacle.
     """
@@ -63,34 +66,41 @@ class ObservationSets:
     obstacle_mask: torch.Tensor
 
 
-def obstacle_count(n_robots: int, observation_dim: int) -> int:
-    """The number of obstacle blocks ``M`` in an observation of size ``6 + 4 (N-1) + 5 M``.
+def obstacle_count(n_robots: int, observation_dim: int, neighbour_slots: int | None = None) -> int:
+    """The number of obstacle blocks ``M`` in an observation of size ``6 + 4 (N-1) + 5 M`` (``6 + 5 K + 5 M`` in
+    the local layout of ``neighbour_slots`` K).
 
     Raises:
         ValueError: if ``observation_dim`` is not of that form.
 
     Examples:
-        >>> obstacle_count(3, 6 + 4 * 2 + 5 * 4)
-        4
+        >>> obstacle_count(3, 6 + 4 * 2 + 5 * 4), obstacle_count(50, 6 + 5 * 6 + 5 * 4, neighbour_slots=6)
+        (4, 4)
     """
-    rest = observation_dim - OWN_FEATURES - NEIGHBOUR_FEATURES * (n_robots - 1)
+    robots = NEIGHBOUR_FEATURES * (n_robots - 1) if neighbour_slots is None else SLOT_FEATURES * neighbour_slots
+    rest = observation_dim - OWN_FEATURES - robots
     if n_robots < 1 or rest < 0 or rest % OBSTACLE_FEATURES:
+        layout = (f"{NEIGHBOUR_FEATURES}(N-1)" if neighbour_slots is None
+                  else f"{SLOT_FEATURES} x {neighbour_slots} neighbour slots")
         raise ValueError(f"an observation of size {observation_dim} for {n_robots} robots is not "
-                         f"{OWN_FEATURES} + {NEIGHBOUR_FEATURES}(N-1) + {OBSTACLE_FEATURES}M features")
+                         f"{OWN_FEATURES} + {layout} + {OBSTACLE_FEATURES}M features")
     return rest // OBSTACLE_FEATURES
 
 
-def split_observation(observation: torch.Tensor, rho_c: float, n_robots: int | None = None) -> ObservationSets:
+def split_observation(observation: torch.Tensor, rho_c: float, n_robots: int | None = None,
+                      neighbour_slots: int | None = None) -> ObservationSets:
     """Reads ``[*B, R, F]`` flat observations as own features, a neighbour set and an obstacle set.
 
     The other robots' block is ``2(N-1)`` relative positions (x, y per robot) followed by ``2(N-1)``
-    relative velocities; each obstacle block is (position, velocity, seen flag).
+    relative velocities, or with ``neighbour_slots`` K (the env's ``observed_neighbours``) K slots of (relative
+    position, relative velocity, present flag); each obstacle block is (position, velocity, seen flag).
 
     Args:
         observation: ``[*B, R, F]`` with ``F = 6 + 4(N-1) + 5M``: the rows of ``R`` robots of a flock of ``N``.
         rho_c: communication range; a neighbour is in range when its distance is at most ``rho_c``.
         n_robots: the flock size ``N``; by default ``R`` (every robot's row is given). Pass it to read the rows
-            of some robots only, e.g. ``observation[..., i:i + 1, :]``.
+            of some robots only, e.g. ``observation[..., i:i + 1, :]``. The local layout does not depend on it.
+        neighbour_slots: K of the local layout; ``None`` for the layout of every other robot.
 
     Examples:
         >>> sets = split_observation(torch.zeros(7, 3, 6 + 4 * 2 + 5 * 4), rho_c=0.2)
@@ -98,6 +108,8 @@ def split_observation(observation: torch.Tensor, rho_c: float, n_robots: int | N
         ((7, 3, 2, 4), (7, 3, 4, 5), False)
     """
     n = observation.shape[-2] if n_robots is None else n_robots
+    if neighbour_slots is not None:
+        return _split_local(observation, rho_c, neighbour_slots)
     m = obstacle_count(n, observation.shape[-1])
     batch = observation.shape[:-1]
     others = n - 1
@@ -114,6 +126,20 @@ def split_observation(observation: torch.Tensor, rho_c: float, n_robots: int | N
         obstacles=obstacles,
         obstacle_mask=obstacles[..., -1] > 0,
     )
+
+
+def _split_local(observation: torch.Tensor, rho_c: float, slots: int) -> ObservationSets:
+    """:func:`split_observation` of the local layout ``6 + 5 K + 5 M``."""
+    m = obstacle_count(1, observation.shape[-1], neighbour_slots=slots)
+    batch = observation.shape[:-1]
+    own, robot_block, obstacle_block = observation.split(
+        [OWN_FEATURES, SLOT_FEATURES * slots, OBSTACLE_FEATURES * m], dim=-1)
+    robots = robot_block.reshape(*batch, slots, SLOT_FEATURES)
+    neighbours = robots[..., :NEIGHBOUR_FEATURES]
+    in_range = torch.linalg.vector_norm(neighbours[..., :2], dim=-1) <= rho_c
+    obstacles = obstacle_block.reshape(*batch, m, OBSTACLE_FEATURES)
+    return ObservationSets(own=own, neighbours=neighbours, neighbour_mask=in_range & (robots[..., -1] > 0),
+                           obstacles=obstacles, obstacle_mask=obstacles[..., -1] > 0)
 
 
 def other_robot_index(n: int, device: torch.device | str | None = None) -> torch.Tensor:
@@ -216,6 +242,7 @@ class DeepSetsActor(nn.Module):
 
     Keyword Args:
         rho_c: communication range: the neighbours the policy reads.
+        neighbour_slots: K of the env's local layout (``observed_neighbours``); ``None``: every other robot.
         encoder_depth, encoder_cells: the element MLPs. pooling: one of :data:`POOLINGS`.
         head_depth, head_cells: the head MLP. activation_class: hidden activation. device: parameter device.
 
@@ -228,7 +255,7 @@ class DeepSetsActor(nn.Module):
         (4, 10, 2)
     """
 
-    def __init__(self, low: torch.Tensor, high: torch.Tensor, *, rho_c: float,
+    def __init__(self, low: torch.Tensor, high: torch.Tensor, *, rho_c: float, neighbour_slots: int | None = None,
                  encoder_depth: int = SetEncoderSize.depth, encoder_cells: int = SetEncoderSize.num_cells, pooling: str = SetEncoderSize.pooling,
                  head_depth: int = NetworkSize.depth, head_cells: int = NetworkSize.num_cells,
                  activation_class: type[nn.Module] = nn.ReLU, device: torch.device | str | None = None) -> None:
@@ -238,6 +265,7 @@ class DeepSetsActor(nn.Module):
         if low.ndim != 1 or low.shape != high.shape or not torch.all(high > low):
             raise ValueError(f"low and high must be [action_dim] with high > low, got {low} and {high}")
         self.rho_c = float(rho_c)
+        self.neighbour_slots = neighbour_slots
         widths = {"depth": encoder_depth, "num_cells": encoder_cells, "pooling": pooling,
                   "activation_class": activation_class, "device": device}
         self.neighbours = SetEncoder(NEIGHBOUR_FEATURES, **widths)
@@ -267,7 +295,7 @@ class DeepSetsActor(nn.Module):
         return self._act(rows, n_robots)
 
     def _act(self, rows: torch.Tensor, n_robots: int) -> tuple[torch.Tensor, torch.Tensor]:
-        sets = split_observation(rows, self.rho_c, n_robots)
+        sets = split_observation(rows, self.rho_c, n_robots, self.neighbour_slots)
         features = torch.cat([sets.own, self.neighbours(sets.neighbours, sets.neighbour_mask),
                               self.obstacles(sets.obstacles, sets.obstacle_mask)], dim=-1)
         param = self.head(features)

@@ -19,10 +19,12 @@ from flock_torchrl.config.maddpg import MADDPGConfig
 from flock_torchrl.objectives.functional import actor_loss, critic_loss, td_target, with_own_action
 from flock_torchrl.objectives.maddpg_networks import (
     AgentwiseNetworks,
+    LocalNetworks,
     LossKeys,
     SetNetworks,
     TensorDictNetworks,
     find_n_agents,
+    project_local_modules,
     project_modules,
     project_set_modules,
 )
@@ -384,7 +386,7 @@ class MADDPGLoss(LossModule):
             terminated = terminated[..., agent, :]
         with torch.no_grad():
             if next_action is None:
-                next_action = nets.target_next_action(tensordict)
+                next_action = nets.target_next_action(tensordict, agent)
             target = td_target(reward, nets.target_value(tensordict, next_action, agent), terminated, self.gamma)
         q = nets.value(tensordict, tensordict.get(self._keys.action), agent)
         loss, abs_td_error = critic_loss(q, target, self._priority_weight(tensordict, q.shape[:-1], q.dtype))
@@ -494,9 +496,13 @@ def _evaluator(
     loss: MADDPGLoss, keys: LossKeys, actor_network: nn.Module, value_network: nn.Module, project: tuple | None,
     n_agents: int,
 ) -> AgentwiseNetworks | SetNetworks | TensorDictNetworks:
-    """The fastest evaluator that fits the networks: per-agent MLPs, shared set networks, or any TensorDictModule."""
+    """The fastest evaluator that fits the networks: per-agent MLPs, shared set networks (with a pooled or a local
+    critic), or any TensorDictModule."""
     if project is not None:
         return AgentwiseNetworks(loss, keys, *project)
+    local = project_local_modules(actor_network, value_network)
+    if local is not None:
+        return LocalNetworks(loss, keys, *local)
     sets = project_set_modules(actor_network, value_network)
     return SetNetworks(loss, keys, *sets) if sets is not None else TensorDictNetworks(loss, keys, n_agents)
 

@@ -8,6 +8,9 @@ Three evaluators share one interface:
 * :class:`SetNetworks`, for the project's set networks (a :class:`~flock_torchrl.modules.DeepSetsActor` and a
   :class:`~flock_torchrl.modules.PooledCritic`, one set of weights for every agent): it evaluates agent ``i``'s
   row of each network only (``agent_forward``), so a loss for agent ``i`` costs one robot's row, not ``N``.
+* :class:`LocalNetworks`, the same for a set actor and a :class:`~flock_torchrl.modules.local_critic.LocalCritic`:
+  agent ``i``'s target value reads the target actions of ``i`` and its K nearest robots only, so only those
+  ``K + 1`` target-actor rows are computed.
 * :class:`TensorDictNetworks`, for any actor and critic ``TensorDictModule`` (TorchRL's ``Actor``,
   ``ProbabilisticActor`` with ``TanhDelta``, ``ValueOperator`` over a ``MultiAgentMLP``, ...): it runs the
   whole network on the keys it reads and takes agent ``i``'s slice of what it writes, swapping target or
@@ -31,10 +34,11 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from flock_torchrl.modules.actors import TanhBoundedActor
 from flock_torchrl.modules.critics import CentralizedCritic
+from flock_torchrl.modules.local_critic import LocalCritic
 from flock_torchrl.modules.set_networks import DeepSetsActor, PooledCritic
 
-__all__ = ["AgentwiseNetworks", "LossKeys", "NetworkParameters", "SetNetworks", "TensorDictNetworks",
-           "find_n_agents", "project_modules", "project_set_modules"]
+__all__ = ["AgentwiseNetworks", "LocalNetworks", "LossKeys", "NetworkParameters", "SetNetworks", "TensorDictNetworks",
+           "find_n_agents", "project_local_modules", "project_modules", "project_set_modules"]
 
 
 @dataclass(frozen=True)
@@ -122,6 +126,13 @@ def project_set_modules(
     return _wrapped_pair(actor_network, value_network, DeepSetsActor, PooledCritic)
 
 
+def project_local_modules(
+    actor_network: nn.Module, value_network: nn.Module
+) -> tuple[DeepSetsActor, LocalCritic] | None:
+    """The project's set actor and local critic inside the two networks, or ``None`` if either is something else."""
+    return _wrapped_pair(actor_network, value_network, DeepSetsActor, LocalCritic)
+
+
 def _wrapped_pair(actor_network: nn.Module, value_network: nn.Module, actor_type: type, critic_type: type
                   ) -> tuple[nn.Module, nn.Module] | None:
     """The ``.module`` of each network if they are of the two types, else ``None``."""
@@ -207,7 +218,7 @@ class AgentwiseNetworks:
             }
         return self._target_cache
 
-    def target_next_action(self, tensordict: TensorDictBase) -> torch.Tensor:
+    def target_next_action(self, tensordict: TensorDictBase, agent: int | None = None) -> torch.Tensor:
         """Every agent's target action at the next observation, ``[*B, N, action_dim]``, without gradient."""
         next_observation = tensordict.get(self.keys.next_observation)
         targets = self._targets()["actor"]
@@ -272,7 +283,7 @@ class SetNetworks:
         """The keys the networks read: the loss's observation and action keys."""
         return [self.keys.observation, self.keys.action]
 
-    def target_next_action(self, tensordict: TensorDictBase) -> torch.Tensor:
+    def target_next_action(self, tensordict: TensorDictBase, agent: int | None = None) -> torch.Tensor:
         """Every agent's target action at the next observation, ``[*B, N, action_dim]``, without gradient."""
         next_observation = tensordict.get(self.keys.next_observation)
         with torch.no_grad(), self.owner.target_actor_network_params.to_module(self.owner.actor_network):
@@ -299,6 +310,29 @@ class SetNetworks:
     def policy_action(self, tensordict: TensorDictBase, agent: int) -> tuple[torch.Tensor, torch.Tensor]:
         """Agent ``agent``'s online action and pre-squash output, each ``[*B, action_dim]``."""
         return self.actor.agent_forward(tensordict.get(self.keys.observation), agent)
+
+
+class LocalNetworks(SetNetworks):
+    """:class:`SetNetworks` for a :class:`~flock_torchrl.modules.local_critic.LocalCritic` (model=local).
+
+    Agent ``i``'s value reads the actions of ``i`` and of its K nearest robots, so the target actions its TD target
+    needs are those ``K + 1`` target-actor rows: a critic step costs the same at any N.
+    """
+
+    def target_next_action(self, tensordict: TensorDictBase, agent: int | None = None) -> torch.Tensor:
+        """The target actions ``[*B, N, action_dim]`` that agent ``agent``'s target value reads (every agent's
+        if ``agent`` is ``None``); the rows of robots it does not read are zeros. Without gradient."""
+        if agent is None:
+            return super().target_next_action(tensordict)
+        next_observation = tensordict.get(self.keys.next_observation)
+        neighbours = self.critic.neighbour_ids(next_observation, agent)  # [*B, K]
+        rows = torch.cat([torch.full_like(neighbours[..., :1], agent), neighbours], dim=-1)  # [*B, K + 1]
+        features = next_observation.shape[-1]
+        observed = torch.gather(next_observation, -2, rows.unsqueeze(-1).expand(*rows.shape, features))
+        with torch.no_grad(), self.owner.target_actor_network_params.to_module(self.owner.actor_network):
+            actions = self.actor.rows_forward(observed, next_observation.shape[-2])[0]
+        joint = actions.new_zeros(*next_observation.shape[:-1], actions.shape[-1])
+        return joint.scatter(-2, rows.unsqueeze(-1).expand_as(actions), actions)
 
 
 class TensorDictNetworks:
@@ -342,7 +376,7 @@ class TensorDictNetworks:
         keys = [unravel_key(key) for key in (*self.owner.actor_network.in_keys, *self.owner.value_network.in_keys)]
         return list(dict.fromkeys(keys))
 
-    def target_next_action(self, tensordict: TensorDictBase) -> torch.Tensor:
+    def target_next_action(self, tensordict: TensorDictBase, agent: int | None = None) -> torch.Tensor:
         """The target actor's actions on the ``"next"`` inputs, ``[*B, N, action_dim]``, without gradient."""
         next_td = tensordict.get("next")
         with torch.no_grad():

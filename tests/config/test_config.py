@@ -25,7 +25,7 @@ def test_groups_have_the_documented_options():
     assert options("replay") == ["proportional", "rank", "uniform"]
     assert options("logger") == ["csv", "none", "tensorboard"]
     assert options("experiment") == ["main", "paper", "quick", "smoke"]
-    assert options("model") == ["deepsets", "mlp"]
+    assert options("model") == ["deepsets", "local", "mlp"]
 
 
 @pytest.mark.parametrize("env, reward", list(itertools.product(options("env"), options("env/reward"))))
