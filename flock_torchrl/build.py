@@ -15,7 +15,7 @@ from flock_torchrl.envs import FlockingConfig, FlockingEnv
 from flock_torchrl.modules import AnnealedGaussianNoise, make_maddpg_actor, make_maddpg_critic
 from flock_torchrl.modules.local_critic import make_local_critic
 from flock_torchrl.modules.set_networks import make_set_actor, make_set_critic
-from flock_torchrl.objectives import BatchedMADDPGUpdate, MADDPGLoss, MADDPGOptimizers
+from flock_torchrl.objectives import BatchedMADDPGUpdate, JointSharedUpdate, MADDPGLoss, MADDPGOptimizers
 from flock_torchrl.replay import GatherTensorStorage
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU}
@@ -120,10 +120,14 @@ def make_optimizers(cfg: DictConfig, loss: MADDPGLoss) -> MADDPGOptimizers:
     )
 
 
-def make_batched_update(cfg: DictConfig, loss: MADDPGLoss, optimizers: MADDPGOptimizers) -> BatchedMADDPGUpdate | None:
-    """The one-pass update of all agents for ``algorithm.update_mode=batched``; ``None`` for the sequential loop."""
+def make_batched_update(cfg: DictConfig, loss: MADDPGLoss, optimizers: MADDPGOptimizers
+                        ) -> BatchedMADDPGUpdate | JointSharedUpdate | None:
+    """The one-pass update of all agents: ``algorithm.update_mode=batched`` (the per-robot networks stacked) or
+    ``joint`` (one step of the shared set networks on every robot's rows); ``None`` for the sequential loop."""
     if cfg.algorithm.update_mode == "sequential":
         return None
+    if cfg.algorithm.update_mode == "joint":
+        return JointSharedUpdate(loss, optimizers)
     return BatchedMADDPGUpdate(loss, optimizers)
 
 

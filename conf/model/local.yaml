@@ -6,11 +6,20 @@
 # needs the target actions of K + 1 robots, not N.
 model:
   name: local
-  set_encoder: {}
+  # (ours) one linear layer + ReLU of 32 per element, pooled by mean and max: the element encoders are most of the
+  # round's cost, and these are what keeps a round at N = 6 within 1.5x the per-robot MLPs' (benchmarks/bench_scaling.py;
+  # 64 units with a hidden layer cost 3.4x as much)
+  set_encoder:
+    depth: 0
+    num_cells: 32
   # (ours) six: the nearest neighbours of a robot in a hexagonal flock, all the robots within contact range of it
   critic_neighbours: 6
 env:
   observed_neighbours: 6  # (ours) as many as the critic reads: every robot the policy must keep apart from
 algorithm:
   parameter_sharing: true  # one set of weights for all robots is what makes the networks N-agnostic
-  update_mode: sequential  # the batched update stacks separate per-robot networks; a shared one steps N times a round
+  # one step of the shared critic and actor per round on every robot's rows of one batch: the networks run on
+  # [batch, N] rows once, so a round costs O(N), where stepping the shared networks once per robot costs N times more
+  update_mode: joint
+  sample_per_agent: false  # the joint step reads one batch for all robots
+  batch_size: 512  # (ours) 512 samples x N robots' rows per step, as model=deepsets's recipe

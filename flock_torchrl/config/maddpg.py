@@ -40,7 +40,7 @@ class NoiseConfig:
         return self
 
 
-UPDATE_MODES = ("sequential", "batched")
+UPDATE_MODES = ("sequential", "batched", "joint")
 
 
 @dataclass(frozen=True)
@@ -75,7 +75,8 @@ class MADDPGConfig:
     # clipping and Adam steps as "sequential", but all N samples are drawn before the N priority updates (why that
     # does not matter: docs/replay.md); update rounds 1.3x faster on CPU. "sequential" is Algorithm 1 as written (robot
     # i samples, updates its priorities, steps, then robot i+1), the recipe of the shipped policies, and the only mode
-    # with parameter_sharing (model=deepsets sets it)
+    # with parameter_sharing (model=deepsets sets it). "joint" (shared set networks only, model=local sets it): one
+    # critic and one actor step per round on every robot's rows of one batch (objectives/joint_update.py)
     update_mode: str = "batched"
     noise: NoiseConfig = field(default_factory=NoiseConfig)  # (ours) the exploration noise of the collection
 
@@ -107,6 +108,12 @@ class MADDPGConfig:
         if self.update_mode == "batched" and self.parameter_sharing:
             raise ValueError(f"{prefix}update_mode=batched does not support parameter_sharing=true; "
                              f"set {prefix}update_mode=sequential")
+        if self.update_mode == "joint" and not self.parameter_sharing:
+            raise ValueError(f"{prefix}update_mode=joint steps one shared actor and critic: it needs "
+                             f"{prefix}parameter_sharing=true")
+        if self.update_mode == "joint" and self.sample_per_agent:
+            raise ValueError(f"{prefix}update_mode=joint steps every robot on one batch: set "
+                             f"{prefix}sample_per_agent=false")
         self.noise.validate(f"{prefix}noise.")
         return self
 

@@ -47,6 +47,16 @@ def nearest_others(positions: torch.Tensor, rows: slice, k: int) -> torch.Tensor
     return distance.topk(min(k, n - 1), dim=-1, largest=False, sorted=True).indices
 
 
+def _rows_of(values: torch.Tensor, ids: torch.Tensor) -> torch.Tensor:
+    """``out[*b, r, k] = values[*b, ids[*b, r, k]]`` for ``values`` ``[*B, N, F]``: one flat ``index_select``,
+    whose backward adds into ``[*B, N, F]`` (a gather from the ``[*B, R, N, F]`` broadcast would build that)."""
+    n, f = values.shape[-2:]
+    flat = values.reshape(-1, n, f)
+    offsets = torch.arange(flat.shape[0], device=ids.device).view(-1, *([1] * (ids.dim() - len(values.shape[:-2]))))
+    index = ids.reshape(flat.shape[0], *ids.shape[len(values.shape[:-2]):]) + offsets * n
+    return flat.reshape(-1, f).index_select(0, index.reshape(-1)).reshape(*ids.shape, f)
+
+
 class LocalCritic(nn.Module):
     """``Q_i(s, a)`` of every robot from its neighbourhood, one set of weights for all robots, ``[*B, N, 1]``.
 
@@ -92,9 +102,12 @@ class LocalCritic(nn.Module):
         self.head = MLP(in_features=in_features, out_features=1, depth=head_depth, num_cells=head_cells,
                         activation_class=activation_class, device=device)
 
-    def forward(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """``[*B, N, F]`` observations and ``[*B, N, action_dim]`` actions to values ``[*B, N, 1]``."""
-        return self._values(observation, action, slice(None))
+    def forward(self, observation: torch.Tensor, action: torch.Tensor,
+                own_action: torch.Tensor | None = None) -> torch.Tensor:
+        """``[*B, N, F]`` observations and ``[*B, N, action_dim]`` actions to values ``[*B, N, 1]``; ``own_action``
+        as in :meth:`~flock_torchrl.modules.set_networks.PooledCritic.forward` (each robot's own action, the
+        others' from ``action``)."""
+        return self._values(observation, action, slice(None), own_action)
 
     def agent_forward(self, observation: torch.Tensor, action: torch.Tensor, agent: int) -> torch.Tensor:
         """Robot ``agent``'s value ``[*B, 1]``: ``forward(...)[..., agent, :]`` at one robot's cost."""
@@ -104,14 +117,15 @@ class LocalCritic(nn.Module):
         """``[*B, K]``: the robots whose actions robot ``agent``'s value reads besides its own."""
         return nearest_others(observation[..., :2], slice(agent, agent + 1), self.neighbours).squeeze(-2)
 
-    def _values(self, observation: torch.Tensor, action: torch.Tensor, rows: slice) -> torch.Tensor:
+    def _values(self, observation: torch.Tensor, action: torch.Tensor, rows: slice,
+                own_action: torch.Tensor | None = None) -> torch.Tensor:
         n = observation.shape[-2]
         own_and_action = torch.cat([observation[..., :OWN_FEATURES], action], dim=-1)  # [*B, N, 6 + A]
-        mine = own_and_action[..., rows, :]  # [*B, R, 6 + A]
+        mine = own_and_action[..., rows, :] if own_action is None else torch.cat(
+            [observation[..., rows, :OWN_FEATURES], own_action[..., rows, :]], dim=-1)  # [*B, R, 6 + A]
         ids = nearest_others(observation[..., :2], rows, self.neighbours)  # [*B, R, K]
-        batch, r, k = ids.shape[:-2], ids.shape[-2], ids.shape[-1]
-        gathered = torch.gather(own_and_action.unsqueeze(-3).expand(*batch, r, n, own_and_action.shape[-1]), -2,
-                                ids.unsqueeze(-1).expand(*batch, r, k, own_and_action.shape[-1]))
+        batch, r = ids.shape[:-2], ids.shape[-2]
+        gathered = _rows_of(own_and_action, ids)  # [*B, R, K, 6 + A]
         view = gathered[..., :NEIGHBOUR_FEATURES] - mine[..., :NEIGHBOUR_FEATURES].unsqueeze(-2)  # rel pos, vel
         in_range = (torch.linalg.vector_norm(view[..., :2], dim=-1, keepdim=True) <= self.rho_c).to(view.dtype)
         sets = split_observation(observation[..., rows, :], self.rho_c, n, self.neighbour_slots)

@@ -340,22 +340,31 @@ class PooledCritic(nn.Module):
         self.head = MLP(in_features=in_features, out_features=1, depth=head_depth, num_cells=head_cells,
                         activation_class=activation_class, device=device)
 
-    def forward(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """``[*B, N, F]`` observations and ``[*B, N, action_dim]`` actions to values ``[*B, N, 1]``."""
-        return self._values(observation, action, slice(None))
+    def forward(self, observation: torch.Tensor, action: torch.Tensor,
+                own_action: torch.Tensor | None = None) -> torch.Tensor:
+        """``[*B, N, F]`` observations and ``[*B, N, action_dim]`` actions to values ``[*B, N, 1]``.
+
+        ``own_action`` ``[*B, N, action_dim]``, if given, is the action robot i's own value reads for itself, while
+        the others' actions still come from ``action``: ``Q_i(s, a_1, .., own_i, .., a_N)`` for every i at once (the
+        actor loss of every robot in one pass).
+        """
+        return self._values(observation, action, slice(None), own_action)
 
     def agent_forward(self, observation: torch.Tensor, action: torch.Tensor, agent: int) -> torch.Tensor:
         """Robot ``agent``'s value ``Q_agent(s, a)``, ``[*B, 1]``: ``forward(...)[..., agent, :]`` at one robot's cost."""
         return self._values(observation, action, slice(agent, agent + 1)).squeeze(-2)
 
-    def _values(self, observation: torch.Tensor, action: torch.Tensor, rows: slice) -> torch.Tensor:
+    def _values(self, observation: torch.Tensor, action: torch.Tensor, rows: slice,
+                own_action: torch.Tensor | None = None) -> torch.Tensor:
         n = observation.shape[-2]
         sets = split_observation(observation[..., rows, :], self.rho_c, n)
         index = other_robot_index(n, observation.device)[rows]
         own_and_action = torch.cat([observation[..., :OWN_FEATURES], action], dim=-1)
         others = torch.cat([sets.neighbours, sets.neighbour_mask.unsqueeze(-1).to(observation.dtype),
                             own_and_action[..., index, :]], dim=-1)  # [*B, R, N-1, 4 + 1 + 6 + A]
-        features = torch.cat([own_and_action[..., rows, :], self.others(others, None),
+        mine = own_and_action[..., rows, :] if own_action is None else torch.cat(
+            [observation[..., rows, :OWN_FEATURES], own_action[..., rows, :]], dim=-1)
+        features = torch.cat([mine, self.others(others, None),
                               self.obstacles(sets.obstacles, sets.obstacle_mask)], dim=-1)
         return self.head(features)
 

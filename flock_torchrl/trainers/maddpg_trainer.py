@@ -37,7 +37,7 @@ from flock_torchrl.build import (
 from flock_torchrl.checkpoint import save_checkpoint
 from flock_torchrl.envs import REWARD_TERM_KEYS
 from flock_torchrl.metrics import episode_metrics
-from flock_torchrl.objectives import ForeachSoftUpdate
+from flock_torchrl.objectives import ForeachSoftUpdate, JointSharedUpdate
 from flock_torchrl.replay import sample_per_agent
 from flock_torchrl.trainers.resume_state import restore_trainer, trainer_state
 from flock_torchrl.trainers.run_logger import RunLogger
@@ -198,11 +198,17 @@ class MADDPGTrainer:
         ``algorithm.update_mode=sequential`` runs the robots one after another, as written. ``batched`` draws the N
         batches first, steps every robot's critic and then every actor in one stacked pass (the same math per
         robot), then updates the priorities robot by robot: robot i + 1's batch is drawn before robot i's
-        priority update instead of after it.
+        priority update instead of after it. ``joint`` (shared set networks) steps the one critic and the one actor
+        once on every robot's rows of one batch.
         """
         if self.cfg.algorithm.lr_final_fraction < 1.0:
             self.optimizers.set_lr_scale(lr_scale(self.cfg, self.counters.update_rounds))
-        stats = self._sequential_agent_updates() if self.batched_update is None else self._batched_agent_updates()
+        if self.batched_update is None:
+            stats = self._sequential_agent_updates()
+        elif isinstance(self.batched_update, JointSharedUpdate):
+            stats = self._joint_agent_updates()
+        else:
+            stats = self._batched_agent_updates()
         with self.timer("update"):
             self.target_updater.step()
         if self.beta_scheduler is not None:
@@ -213,13 +219,16 @@ class MADDPGTrainer:
 
     def _sequential_agent_updates(self) -> torch.Tensor:
         """Robot by robot: sample, critic loss, priority update, critic step, actor step. Stats ``[N, 6]``."""
-        batch, stats = None, []
+        batch, next_action, stats = None, None, []
         for agent in range(self.loss.n_agents):
             if batch is None or self.cfg.algorithm.sample_per_agent:
                 with self.timer("replay_sample"):
                     batch = self.buffer.sample()
+                if not self.cfg.algorithm.sample_per_agent:  # one batch: its target actions serve every robot
+                    with self.timer("update"):  # (the target actor changes only at the round's soft update)
+                        next_action = self.loss.target_next_action(batch)
             with self.timer("update"):
-                value_loss, abs_td_error = self.loss.value_loss(batch, agent=agent)
+                value_loss, abs_td_error = self.loss.value_loss(batch, agent=agent, next_action=next_action)
             self._update_priorities(batch["index"], abs_td_error)
             with self.timer("update"):
                 critic_grad = self.optimizers.step_critic(agent, value_loss)
@@ -240,6 +249,18 @@ class MADDPGTrainer:
         td = result.abs_td_error
         return torch.stack([result.value_loss, result.actor_loss, td.mean(-1), td.amax(-1),
                             result.critic_grad_norm, result.actor_grad_norm], dim=-1)
+
+    def _joint_agent_updates(self) -> torch.Tensor:
+        """One batch, one step of the shared critic and actor on all robots' rows, one priority update. ``[N, 6]``."""
+        with self.timer("replay_sample"):
+            batch = self.buffer.sample()
+        with self.timer("update"):
+            result = self.batched_update.step(batch)
+        self._update_priorities(batch["index"], result.priority)
+        n = result.value_loss.shape[0]
+        td = result.abs_td_error
+        return torch.stack([result.value_loss, result.actor_loss, td.mean(0), td.amax(0),
+                            result.critic_grad_norm.expand(n), result.actor_grad_norm.expand(n)], dim=-1)
 
     def _sample_round(self) -> tuple[TensorDictBase | list[TensorDictBase], list[torch.Tensor]]:
         """The batched round's N batches and their storage indices, all drawn before any priority update."""

@@ -64,3 +64,4 @@ def test_train_local_with_6_robots_and_evaluate_with_20(tmp_path):
             "eval.num_envs=2", "eval.gif=false", f"eval.output_dir={out}", f"hydra.run.dir={tmp_path / 'hydra'}")
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["episodes"] == 2 and metrics["checkpoint"] == str(checkpoint)
+

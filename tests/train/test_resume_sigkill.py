@@ -17,8 +17,8 @@ RUN = ["experiment=smoke", "env=free", "train.episodes=160", "train.checkpoint_e
 
 
 
-def _killed_run(run_dir, seed):
-    proc = start_cli("flock_torchrl.train", *RUN, f"hydra.run.dir={run_dir}")
+def _killed_run(run_dir, seed, model=()):
+    proc = start_cli("flock_torchrl.train", *RUN, *model, f"hydra.run.dir={run_dir}")
     last = run_dir / "checkpoints" / "last.pt"
     try:
         start = time.time()
@@ -31,11 +31,11 @@ def _killed_run(run_dir, seed):
     return load_checkpoint(last)["counters"]["episodes"]
 
 
-@pytest.mark.parametrize("seed", [0])
-def test_sigkill_then_resume_is_bit_identical_to_the_uninterrupted_run(tmp_path, seed):
+@pytest.mark.parametrize("seed, model", [(0, ()), (1, ("model=local", "env.n_robots=5"))], ids=["mlp", "local"])
+def test_sigkill_then_resume_is_bit_identical_to_the_uninterrupted_run(tmp_path, seed, model):
     ref, cut = tmp_path / "ref", tmp_path / "cut"
-    run_cli("flock_torchrl.train", *RUN, f"hydra.run.dir={ref}")
-    killed_at = _killed_run(cut, seed)
+    run_cli("flock_torchrl.train", *RUN, *model, f"hydra.run.dir={ref}")
+    killed_at = _killed_run(cut, seed, model)
     assert 0 < killed_at < 160, killed_at
     run_cli("flock_torchrl.train", f"resume={cut}", "train.progress=false")
 
