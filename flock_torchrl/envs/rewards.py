@@ -106,7 +106,8 @@ def nearest_others(robot_dist: torch.Tensor, other_mask: torch.Tensor, k: int | 
     if k < 1:
         raise ValueError(f"the number of cohesion neighbours must be >= 1 for {n} robots, got {k}")
     others = robot_dist.masked_fill(other_mask == 0, float("inf"))
-    kth = others.kthvalue(k, dim=1, keepdim=True).values  # [N, 1, B]
+    # along a contiguous last dim kthvalue takes ~0.6x the time it takes along the middle one (the same values)
+    kth = others.transpose(1, 2).contiguous().kthvalue(k, dim=-1).values.unsqueeze(1)  # [N, 1, B]
     return other_mask * (others <= kth).to(other_mask.dtype)
 
 
