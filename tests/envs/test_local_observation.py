@@ -48,3 +48,15 @@ def test_the_observation_size_is_the_same_for_every_flock_size() -> None:
 def test_a_bad_observed_neighbours_names_the_key(value) -> None:
     with pytest.raises(ValueError, match="observed_neighbours"):
         FlockingConfig(observed_neighbours=value).validate()
+
+
+def test_the_local_observation_passes_torchrl_and_pettingzoo_checks() -> None:
+    from pettingzoo.test import parallel_api_test
+    from torchrl.envs.utils import check_env_specs
+
+    from flock_torchrl.envs import FlockingParallelEnv
+
+    check_env_specs(FlockingEnv(num_envs=4, scenario="dynamic", n_robots=10, seed=0, observed_neighbours=6))
+    view = FlockingParallelEnv(scenario="static", seed=0, n_robots=8, observed_neighbours=4)
+    parallel_api_test(view, num_cycles=70)
+    assert view.observation_space(view.possible_agents[0]).shape == (6 + 5 * 4 + 5 * 5,)
