@@ -55,6 +55,7 @@ CURVES = {
     "eval/success": "success",
 }
 SUCCESS_LEVEL = 0.9  # the "solved" level of the eval success curve in the convergence table
+EARLY_EPISODES = 10_000  # the paper's Fig. 7 shows the first 10,000 episodes: the early-learning return is over them
 FINAL_KEYS = ("success", "ccbrr", "ccbro", "mdbrt", "mdbrr", "connectivity", "episode_return")
 
 
@@ -220,6 +221,18 @@ def episodes_to_threshold(steps: np.ndarray, values: np.ndarray, fraction: float
     threshold = start + fraction * (final - start)
     reached = np.nonzero(curve >= threshold if final >= start else curve <= threshold)[0]
     return float(steps[reached[0]]) if reached.size else math.nan
+
+
+def mean_return_until(steps: np.ndarray, values: np.ndarray, episodes: int = EARLY_EPISODES) -> float:
+    """The mean logged training return over the first ``episodes`` episodes (the area under the early curve per
+    episode, as the paper's Fig. 7 shows it); NaN if none was logged by then.
+
+    Examples:
+        >>> mean_return_until(np.array([5000, 10000, 15000]), np.array([-3.0, -1.0, 9.0]))
+        -2.0
+    """
+    early = values[steps <= episodes]
+    return float(early.mean()) if early.size else math.nan
 
 
 def episodes_to_level(steps: np.ndarray, values: np.ndarray, level: float, window: int = 3) -> float:
@@ -435,7 +448,7 @@ def summary_table(runs: list[Run], baselines: dict | None = None) -> str:
         >>> runs = [Run(Path(f"r{s}"), "free", a, s, scalars={"eval/success": (steps, np.array([0.0, v]))})
         ...         for a, v in (("maddpg", 0.5), ("per_maddpg", 1.0)) for s in (0, 1)]
         >>> table = summary_table(runs)
-        >>> [line for line in table.splitlines() if "| per_maddpg |" in line][0].split(" | ")[5]
+        >>> [line for line in table.splitlines() if "| per_maddpg |" in line][0].split(" | ")[6]
         '1.000 [1.000, 1.000]'
         >>> [line for line in table.splitlines() if "success:" in line]
         ['- free, success: probability of improvement P(per_maddpg > maddpg) = 1.00 [1.00, 1.00]']
@@ -444,7 +457,8 @@ def summary_table(runs: list[Run], baselines: dict | None = None) -> str:
 
     caption = TABLE_CAPTION + ("; baselines: one evaluation, no interval" if baselines else "")
     rows = [caption, "", f"| scenario | policy | seeds | episodes to 90% | episodes to success {SUCCESS_LEVEL} | "
-            + " | ".join(FINAL_KEYS) + " |", "|---" * (5 + len(FINAL_KEYS)) + "|"]
+            f"train return, first {EARLY_EPISODES:,} episodes | " + " | ".join(FINAL_KEYS) + " |",
+            "|---" * (6 + len(FINAL_KEYS)) + "|"]
     ratios, improvements, bar_lines = [], [], []
     for scenario in sorted({r.scenario for r in runs}):
         episodes: dict[str, tuple[float, float]] = {}
@@ -454,12 +468,14 @@ def summary_table(runs: list[Run], baselines: dict | None = None) -> str:
             to_90 = iqm_interval([episodes_to_threshold(*r.scalars["train/episode_return"])
                                   for r in group if "train/episode_return" in r.scalars])
             to_level = iqm_interval([_episodes_to_success(r) for r in group])
+            early = iqm_interval([_early_return(r) for r in group])
             episodes[algorithm] = (to_90.value, to_level.value)
             finals = [_interval_text(iqm_interval([_final(r, k) for r in group]), len(group)) for k in FINAL_KEYS]
             rows.append(f"| {scenario} | {algorithm} | {len(group)} | {_interval_text(to_90, len(group), 0)} | "
-                        f"{_interval_text(to_level, len(group), 0)} | " + " | ".join(finals) + " |")
+                        f"{_interval_text(to_level, len(group), 0)} | {_interval_text(early, len(group), 2)} | "
+                        + " | ".join(finals) + " |")
         for name, metrics in (baselines or {}).get(scenario, {}).items():
-            rows.append(f"| {scenario} | {name} | - | - | - | "
+            rows.append(f"| {scenario} | {name} | - | - | - | - | "
                         + " | ".join(f"{metrics[k]:.3f}" for k in FINAL_KEYS) + " |")
         if "maddpg" in episodes and "per_maddpg" in episodes:
             per, base = episodes["per_maddpg"], episodes["maddpg"]
@@ -511,9 +527,11 @@ def _improvement_lines(scenario: str, runs: list[Run], algorithms: list[str]) ->
 
     ordered = sorted(algorithms, key=lambda name: (name != "per_maddpg", name))
     lines = []
+    early_key = f"train return over the first {EARLY_EPISODES:,} episodes"
     for first, second in itertools.combinations(ordered, 2):
-        for key, higher in HIGHER_IS_BETTER.items():
-            x, y = ([_final(r, key) for r in runs if r.algorithm == name] for name in (first, second))
+        for key, higher in {**HIGHER_IS_BETTER, early_key: True}.items():
+            value = _early_return if key == early_key else (lambda run, key=key: _final(run, key))
+            x, y = ([value(r) for r in runs if r.algorithm == name] for name in (first, second))
             p = probability_of_improvement_interval(x, y, higher_is_better=higher)
             if math.isnan(p.value):
                 continue
@@ -535,6 +553,11 @@ def _n_robots(run: Run) -> int:
 def _ratio(a: float, b: float) -> str:
     """``a / b`` to two digits; ``n/a`` where either is missing (a curve that never got there) or ``b`` is 0."""
     return f"{a / b:.2f}" if math.isfinite(a) and math.isfinite(b) and b != 0 else "n/a"
+
+
+def _early_return(run: Run) -> float:
+    series = run.scalars.get("train/episode_return")
+    return mean_return_until(*series) if series is not None else math.nan
 
 
 def _episodes_to_success(run: Run) -> float:

@@ -88,8 +88,16 @@ def test_the_table_gives_iqm_intervals_and_probabilities_of_improvement():
     (row,) = [line for line in table.splitlines() if line.startswith("| free | per_maddpg | 3 |")]
     cells = row.strip("| ").split(" | ")
     success = iqm_interval([r.scalars["eval/success"][1][-1] for r in runs[3:]])
-    assert cells[5] == f"{success.value:.3f} [{success.low:.3f}, {success.high:.3f}]"
-    assert cells[10] == "n/a" and re.fullmatch(INTERVAL, cells[11])  # connectivity not logged; the return
+    assert cells[6] == f"{success.value:.3f} [{success.low:.3f}, {success.high:.3f}]"
+    assert cells[11] == "n/a" and re.fullmatch(INTERVAL, cells[12])  # connectivity not logged; the return
+    # the early-learning return: each run's logged training returns up to episode 10,000, averaged by hand
+    early = []
+    for r in runs[3:]:
+        steps, values = r.scalars["train/episode_return"]
+        kept = [v for step, v in zip(steps.tolist(), values.tolist()) if step <= 10_000]
+        early.append(sum(kept) / len(kept))
+    expected = iqm_interval(early)
+    assert cells[5] == f"{expected.value:.2f} [{expected.low:.2f}, {expected.high:.2f}]"
     assert 0.0 <= success.low <= success.high <= 1.0
 
     better = probability_of_improvement_interval([r.scalars["eval/success"][1][-1] for r in runs[3:]],
@@ -155,8 +163,8 @@ def test_report_on_two_smoke_runs_per_algorithm(tmp_path):
     assert "IQM" in lines[lines.index(f"wrote {out / 'sample_efficiency.png'}") + 1]
     (per,) = [line for line in lines if line.startswith("| free | per_maddpg | 2 |")]
     (base,) = [line for line in lines if line.startswith("| free | maddpg | 2 |")]
-    assert per.split(" | ")[5] == "0.938 [0.875, 1.000]" and base.split(" | ")[5] == "0.562 [0.500, 0.625]"
-    assert all(re.fullmatch(INTERVAL, cell) for cell in per.strip("| ").split(" | ")[5:])
+    assert per.split(" | ")[6] == "0.938 [0.875, 1.000]" and base.split(" | ")[6] == "0.562 [0.500, 0.625]"
+    assert all(re.fullmatch(INTERVAL, cell) for cell in per.strip("| ").split(" | ")[6:])
     assert "- free, success: probability of improvement P(per_maddpg > maddpg) = 1.00 [1.00, 1.00]" in lines
     assert "- free, episode_return: probability of improvement P(per_maddpg > maddpg) = 1.00 [1.00, 1.00]" in lines
     assert "- free, ccbrr (lower is better): probability of improvement P(per_maddpg < maddpg) = 1.00 [1.00, 1.00]" \
