@@ -1,6 +1,4 @@
 """model=local: composes with the local observation, refuses contradictions, and its checkpoints fly any N."""
-import json
-
 import pytest
 import torch
 from omegaconf import OmegaConf
@@ -11,7 +9,6 @@ from flock_torchrl.config import validate_config
 from flock_torchrl.envs import FlockingEnv
 from flock_torchrl.evaluation import load_policy
 from flock_torchrl.modules import DeepSetsActor, LocalCritic
-from tests.helpers import run_cli
 
 
 @pytest.mark.parametrize("env", ["free", "static", "dynamic"])
@@ -49,19 +46,4 @@ def test_a_local_checkpoint_of_6_robots_flies_20_and_refuses_another_layout(comp
     assert td["agents", "action"].shape == (2, 20, 2)
     with pytest.raises(CheckpointError, match="observed_neighbours=6; this env has observed_neighbours=None"):
         load_policy(payload, FlockingEnv(num_envs=1, scenario="static", n_robots=6, seed=0))
-
-
-@pytest.mark.integration
-def test_train_local_with_6_robots_and_evaluate_with_20(tmp_path):
-    run_dir = tmp_path / "run"
-    run_cli("flock_torchrl.train", "experiment=smoke", "train.progress=false", "model=local", "env.n_robots=6",
-            "logger=csv", f"hydra.run.dir={run_dir}")
-    checkpoint = run_dir / "checkpoints" / "last.pt"
-    payload = torch.load(checkpoint, weights_only=True)
-    assert payload["counters"]["update_rounds"] > 0 and payload["config"]["model"]["name"] == "local"
-    out = tmp_path / "eval"
-    run_cli("flock_torchrl.evaluate", f"checkpoint={checkpoint}", "env.n_robots=20", "eval.episodes=2",
-            "eval.num_envs=2", "eval.gif=false", f"eval.output_dir={out}", f"hydra.run.dir={tmp_path / 'hydra'}")
-    metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["episodes"] == 2 and metrics["checkpoint"] == str(checkpoint)
 

@@ -76,15 +76,16 @@ def test_an_mlp_checkpoint_still_refuses_another_flock_size(compose_config):
 
 
 @pytest.mark.integration
-def test_train_deepsets_with_6_robots_and_evaluate_with_10(tmp_path):
+@pytest.mark.parametrize("model, flown", [("deepsets", 10), ("local", 20)])
+def test_train_a_set_model_with_6_robots_and_evaluate_with_more(tmp_path, model, flown):
     run_dir = tmp_path / "run"
-    run_cli("flock_torchrl.train", "experiment=smoke", "train.progress=false", "model=deepsets", "env.n_robots=6",
+    run_cli("flock_torchrl.train", "experiment=smoke", "train.progress=false", f"model={model}", "env.n_robots=6",
             "logger=csv", f"hydra.run.dir={run_dir}")
     checkpoint = run_dir / "checkpoints" / "last.pt"
     payload = torch.load(checkpoint, weights_only=True)
-    assert payload["counters"]["update_rounds"] > 0 and payload["config"]["model"]["name"] == "deepsets"
+    assert payload["counters"]["update_rounds"] > 0 and payload["config"]["model"]["name"] == model
     out = tmp_path / "eval"
-    run_cli("flock_torchrl.evaluate", f"checkpoint={checkpoint}", "env.n_robots=10", "eval.episodes=2",
+    run_cli("flock_torchrl.evaluate", f"checkpoint={checkpoint}", f"env.n_robots={flown}", "eval.episodes=2",
             "eval.num_envs=2", "eval.gif=false", f"eval.output_dir={out}", f"hydra.run.dir={tmp_path / 'hydra'}")
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["episodes"] == 2 and metrics["checkpoint"] == str(checkpoint)
