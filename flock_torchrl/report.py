@@ -28,6 +28,7 @@ under two of the given paths counts once.
 from __future__ import annotations
 
 import argparse
+import functools
 import itertools
 import logging
 import math
@@ -527,10 +528,10 @@ def _improvement_lines(scenario: str, runs: list[Run], algorithms: list[str]) ->
 
     ordered = sorted(algorithms, key=lambda name: (name != "per_maddpg", name))
     lines = []
-    early_key = f"train return over the first {EARLY_EPISODES:,} episodes"
+    metrics = [(key, functools.partial(_final, key=key), higher) for key, higher in HIGHER_IS_BETTER.items()]
+    metrics.append((f"train return over the first {EARLY_EPISODES:,} episodes", _early_return, True))
     for first, second in itertools.combinations(ordered, 2):
-        for key, higher in {**HIGHER_IS_BETTER, early_key: True}.items():
-            value = _early_return if key == early_key else (lambda run, key=key: _final(run, key))
+        for key, value, higher in metrics:
             x, y = ([value(r) for r in runs if r.algorithm == name] for name in (first, second))
             p = probability_of_improvement_interval(x, y, higher_is_better=higher)
             if math.isnan(p.value):

@@ -19,14 +19,15 @@ from flock_torchrl.modules.set_networks import (
     OBSTACLE_FEATURES,
     OWN_FEATURES,
     SetEncoder,
+    own_rows,
     split_observation,
 )
 from flock_torchrl.modules.sizes import NetworkSize, SetEncoderSize
 
-__all__ = ["LocalCritic", "nearest_others", "make_local_critic"]
+__all__ = ["LocalCritic", "nearest_robot_ids", "make_local_critic"]
 
 
-def nearest_others(positions: torch.Tensor, rows: slice, k: int) -> torch.Tensor:
+def nearest_robot_ids(positions: torch.Tensor, rows: slice, k: int) -> torch.Tensor:
     """``[*B, R, min(k, N-1)]``: the ids of the ``k`` robots nearest each robot of ``rows``, nearest first.
 
     Args:
@@ -35,7 +36,7 @@ def nearest_others(positions: torch.Tensor, rows: slice, k: int) -> torch.Tensor
 
     Examples:
         >>> x = torch.tensor([[0.0, 0.0], [0.3, 0.0], [0.1, 0.0], [1.0, 0.0]])
-        >>> nearest_others(x, slice(None), 2).tolist()
+        >>> nearest_robot_ids(x, slice(None), 2).tolist()
         [[2, 1], [2, 0], [0, 1], [1, 2]]
     """
     n = positions.shape[-2]
@@ -51,10 +52,9 @@ def _rows_of(values: torch.Tensor, ids: torch.Tensor) -> torch.Tensor:
     """``out[*b, r, k] = values[*b, ids[*b, r, k]]`` for ``values`` ``[*B, N, F]``: one flat ``index_select``,
     whose backward adds into ``[*B, N, F]`` (a gather from the ``[*B, R, N, F]`` broadcast would build that)."""
     n, f = values.shape[-2:]
-    flat = values.reshape(-1, n, f)
-    offsets = torch.arange(flat.shape[0], device=ids.device).view(-1, *([1] * (ids.dim() - len(values.shape[:-2]))))
-    index = ids.reshape(flat.shape[0], *ids.shape[len(values.shape[:-2]):]) + offsets * n
-    return flat.reshape(-1, f).index_select(0, index.reshape(-1)).reshape(*ids.shape, f)
+    samples = values[..., 0, 0].numel()
+    index = ids.reshape(samples, -1) + n * torch.arange(samples, device=ids.device).unsqueeze(-1)
+    return values.reshape(-1, f).index_select(0, index.reshape(-1)).reshape(*ids.shape, f)
 
 
 class LocalCritic(nn.Module):
@@ -115,15 +115,14 @@ class LocalCritic(nn.Module):
 
     def neighbour_ids(self, observation: torch.Tensor, agent: int) -> torch.Tensor:
         """``[*B, K]``: the robots whose actions robot ``agent``'s value reads besides its own."""
-        return nearest_others(observation[..., :2], slice(agent, agent + 1), self.neighbours).squeeze(-2)
+        return nearest_robot_ids(observation[..., :2], slice(agent, agent + 1), self.neighbours).squeeze(-2)
 
     def _values(self, observation: torch.Tensor, action: torch.Tensor, rows: slice,
                 own_action: torch.Tensor | None = None) -> torch.Tensor:
         n = observation.shape[-2]
         own_and_action = torch.cat([observation[..., :OWN_FEATURES], action], dim=-1)  # [*B, N, 6 + A]
-        mine = own_and_action[..., rows, :] if own_action is None else torch.cat(
-            [observation[..., rows, :OWN_FEATURES], own_action[..., rows, :]], dim=-1)  # [*B, R, 6 + A]
-        ids = nearest_others(observation[..., :2], rows, self.neighbours)  # [*B, R, K]
+        mine = own_rows(observation, own_and_action, rows, own_action)  # [*B, R, 6 + A]
+        ids = nearest_robot_ids(observation[..., :2], rows, self.neighbours)  # [*B, R, K]
         batch, r = ids.shape[:-2], ids.shape[-2]
         gathered = _rows_of(own_and_action, ids)  # [*B, R, K, 6 + A]
         view = gathered[..., :NEIGHBOUR_FEATURES] - mine[..., :NEIGHBOUR_FEATURES].unsqueeze(-2)  # rel pos, vel

@@ -304,6 +304,15 @@ class DeepSetsActor(nn.Module):
         return action, param
 
 
+def own_rows(observation: torch.Tensor, own_and_action: torch.Tensor, rows: slice,
+             own_action: torch.Tensor | None) -> torch.Tensor:
+    """A critic's ``[own features, own action]`` of robots ``rows``: from ``own_and_action`` (the batch's joint
+    action), or with ``own_action`` ``[*B, N, A]`` as each robot's own action (the actor loss of every robot)."""
+    if own_action is None:
+        return own_and_action[..., rows, :]
+    return torch.cat([observation[..., rows, :OWN_FEATURES], own_action[..., rows, :]], dim=-1)
+
+
 class PooledCritic(nn.Module):
     """Centralized ``Q_i(s, a)`` of every robot with one set of weights (a mean-field critic), ``[*B, N, 1]``.
 
@@ -362,8 +371,7 @@ class PooledCritic(nn.Module):
         own_and_action = torch.cat([observation[..., :OWN_FEATURES], action], dim=-1)
         others = torch.cat([sets.neighbours, sets.neighbour_mask.unsqueeze(-1).to(observation.dtype),
                             own_and_action[..., index, :]], dim=-1)  # [*B, R, N-1, 4 + 1 + 6 + A]
-        mine = own_and_action[..., rows, :] if own_action is None else torch.cat(
-            [observation[..., rows, :OWN_FEATURES], own_action[..., rows, :]], dim=-1)
+        mine = own_rows(observation, own_and_action, rows, own_action)
         features = torch.cat([mine, self.others(others, None),
                               self.obstacles(sets.obstacles, sets.obstacle_mask)], dim=-1)
         return self.head(features)

@@ -4,7 +4,7 @@ import torch
 from tensordict import TensorDict
 
 from flock_torchrl.modules import DeepSetsActor, LocalCritic, make_local_critic, make_set_actor
-from flock_torchrl.modules.local_critic import nearest_others
+from flock_torchrl.modules.local_critic import nearest_robot_ids
 from flock_torchrl.objectives import MADDPGLoss
 from torchrl.data import Bounded
 
@@ -18,10 +18,10 @@ def critic() -> LocalCritic:
     return LocalCritic(2, rho_c=0.5, neighbours=K, neighbour_slots=SLOTS)
 
 
-def test_nearest_others_are_sorted_by_distance_and_skip_the_robot_itself() -> None:
+def test_nearest_robot_ids_are_sorted_by_distance_and_skip_the_robot_itself() -> None:
     torch.manual_seed(1)
     pos = torch.rand(5, 8, 2)
-    ids = nearest_others(pos, slice(None), 3)
+    ids = nearest_robot_ids(pos, slice(None), 3)
     for b in range(5):
         for i in range(8):
             distance = [(float((pos[b, j] - pos[b, i]).norm()), j) for j in range(8) if j != i]
@@ -44,7 +44,7 @@ def test_permuting_robots_permutes_values(critic: LocalCritic) -> None:
 def test_the_action_of_a_robot_beyond_the_k_nearest_changes_no_value_of_robot_i(critic: LocalCritic) -> None:
     torch.manual_seed(2)
     obs, action = torch.randn(1, 8, OBS), torch.randn(1, 8, 2)
-    near = set(nearest_others(obs[..., :2], slice(0, 1), K).flatten().tolist())
+    near = set(nearest_robot_ids(obs[..., :2], slice(0, 1), K).flatten().tolist())
     far = next(j for j in range(1, 8) if j not in near)
     nearer = next(iter(near))
     moved_far, moved_near = action.clone(), action.clone()
@@ -58,7 +58,7 @@ def test_the_action_of_a_robot_beyond_the_k_nearest_changes_no_value_of_robot_i(
 def test_a_flock_smaller_than_k_reads_every_other_robot(critic: LocalCritic) -> None:
     obs, action = torch.randn(3, 2, OBS), torch.randn(3, 2, 2)
     assert critic(obs, action).shape == (3, 2, 1)
-    assert nearest_others(obs[..., :2], slice(None), K).shape == (3, 2, 1)
+    assert nearest_robot_ids(obs[..., :2], slice(None), K).shape == (3, 2, 1)
 
 
 def local_loss(n: int) -> MADDPGLoss:
