@@ -37,4 +37,5 @@ hydra:
         # algorithm, env, seed: already in the directory's name; the rest: logistics that a resume may change,
         # so that a sweep launched again with other logging or cadence continues the same runs
         exclude_keys: [algorithm, env, seed, logger, train.progress, train.eval_every, train.figure_every,
-                       train.checkpoint_every, train.keep_checkpoints, train.save_buffer, train.resume_without_buffer]
+                       train.checkpoint_every, train.keep_checkpoints, train.save_buffer, train.resume_without_buffer,
+                       train.final_buffer]

@@ -48,6 +48,7 @@ logger = logging.getLogger("flock_torchrl.train")
 RESUMABLE_KEYS = (
     "train.episodes", "train.progress", "train.eval_every", "train.figure_every",
     "train.checkpoint_every", "train.keep_checkpoints", "train.save_buffer", "train.resume_without_buffer",
+    "train.final_buffer",
 )
 RESUMABLE_GROUPS = ("logger",)  # the group choice and every key under it
 LOCK_NAME = ".lock"
@@ -188,12 +189,6 @@ def resumed_config(cfg: DictConfig, overrides: Sequence[str], groups: Collection
     """
     run_dir = Path(cfg.resume)
     payload = load_checkpoint(run_dir / "checkpoints" / "last.pt", map_location="cpu")
-    if payload.get("replay") is None and not cfg.train.resume_without_buffer:
-        raise ValueError(
-            f"{str(run_dir / 'checkpoints' / 'last.pt')!r} holds no replay buffer (the run used "
-            "train.save_buffer=false), so a resume would not continue the run exactly: add "
-            "train.resume_without_buffer=true to go on from an empty buffer (weights, optimizers, counters, env "
-            "and random state are restored; updates wait until the buffer holds algorithm.batch_size transitions)")
     saved_values = OmegaConf.create(payload["config"])
     parsed = _parse(overrides)
     refused = [reason for reason in (_refusal(o, cfg, saved_values, groups, _saved_choices(run_dir))
@@ -213,6 +208,14 @@ def resumed_config(cfg: DictConfig, overrides: Sequence[str], groups: Collection
     if resumed.train.episodes < done:
         raise ValueError(f"resume cannot lower train.episodes to {resumed.train.episodes}: the run has already "
                          f"done {done} episodes")
+    # a finished run that is not extended needs no buffer (train.final_buffer=false drops it)
+    if payload.get("replay") is None and resumed.train.episodes > done and not resumed.train.resume_without_buffer:
+        raise ValueError(
+            f"{str(run_dir / 'checkpoints' / 'last.pt')!r} holds no replay buffer (the run used "
+            "train.save_buffer=false or finished with train.final_buffer=false), so a resume would not continue the "
+            "run exactly: add train.resume_without_buffer=true to go on from an empty buffer (weights, optimizers, "
+            "counters, env and random state are restored; updates wait until the buffer holds "
+            "algorithm.batch_size transitions)")
     return resumed, payload
 
 

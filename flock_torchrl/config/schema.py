@@ -151,6 +151,9 @@ class TrainSchema:
     # (ours) resume=D from a last.pt without its buffer (save_buffer=false) only when asked: the run then goes on
     # from an empty buffer, which is not the run it would have been
     resume_without_buffer: bool = False
+    # (ours) a finished run's last.pt keeps the buffer, which only extending the run exactly (resume=D with more
+    # train.episodes) needs; false in large sweeps, where each finished run would keep ~1 GB (N = 3, 10^6 transitions)
+    final_buffer: bool = True
     save_best: bool = True  # (ours) keep checkpoints/best.pt, the policy of the best in-training evaluation
     # (ours) best = most quality-bar criteria met (success, CCBRR, CCBRO vs Olfati-Saber on the same episodes,
     # connectivity), then the closest misses, then the margin, then the return; 'return' ranks by the return

@@ -329,18 +329,25 @@ class MADDPGTrainer:
 
     # ------------------------------------------------------------------ checkpoints
     def save(self) -> Path:
-        """``checkpoints/last.pt`` (with the buffer unless ``train.save_buffer=false``) and a periodic copy."""
+        """``checkpoints/last.pt`` (with the buffer unless ``train.save_buffer=false``, or ``train.final_buffer=false``
+        at the end) and a periodic copy."""
         with self.timer("checkpoint"):
             # The scalars of this episode reach the disk before the checkpoint that includes them; the periodic
             # copy is written before last.pt, so a kill between the two leaves nothing a resume does not rewrite.
             self.logger.flush()
             directory = self.run_dir / "checkpoints"
             save_checkpoint(trainer_state(self, with_buffer=False), directory / f"episode_{self.counters.episodes:07d}.pt")
-            path = save_checkpoint(trainer_state(self, with_buffer=self.cfg.train.save_buffer), directory / "last.pt")
+            path = save_checkpoint(trainer_state(self, with_buffer=self._buffer_in_last()), directory / "last.pt")
             periodic = sorted(directory.glob("episode_*.pt"))
             for old in periodic[: max(0, len(periodic) - self.cfg.train.keep_checkpoints)]:
                 old.unlink()
         return path
+
+    def _buffer_in_last(self) -> bool:
+        """Whether ``last.pt`` holds the buffer now: ``train.save_buffer``, and, once the run is finished,
+        ``train.final_buffer`` (a finished run needs its buffer only to be extended exactly)."""
+        finished = self.counters.episodes >= self.cfg.train.episodes
+        return self.cfg.train.save_buffer and (self.cfg.train.final_buffer or not finished)
 
     def save_last(self) -> Path:
         """``checkpoints/last.pt`` alone, at the top of the loop (where a periodic checkpoint leaves it): a stop."""

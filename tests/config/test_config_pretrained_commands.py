@@ -30,7 +30,7 @@ SIX_ROBOTS = ["free_per_maddpg_n6", "static_per_maddpg_n6"]  # shared set polici
 PREFIX = "# command: flock-train "
 IGNORED = {"eval", "logger", "device", "num_threads", "resume", "checkpoint", "policy"}
 IGNORED_TRAIN = {"eval_every", "eval_episodes", "eval_seed", "checkpoint_every", "keep_checkpoints", "save_buffer",
-                 "resume_without_buffer", "save_best", "best_by", "figure_every", "progress"}
+                 "resume_without_buffer", "final_buffer", "save_best", "best_by", "figure_every", "progress"}
 
 
 def comparable(config: dict) -> dict:

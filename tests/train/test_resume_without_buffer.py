@@ -53,3 +53,28 @@ def test_the_cli_refusal_is_one_line_and_leaves_the_run_as_it_was(bufferless_run
     assert proc.returncode == 2 and lines[-1].startswith("error: ") and "holds no replay buffer" in lines[-1]
     assert "Traceback" not in proc.stderr
     assert (bufferless_run / "checkpoints" / "last.pt").read_bytes() == before
+
+
+@pytest.fixture
+def finished_without_buffer(compose_config, tmp_path):
+    """A 40-episode run with train.final_buffer=false: it held its buffer until the end."""
+    cfg = compose_config(*SHORT, "train.episodes=40", "train.final_buffer=false")
+    trainer = MADDPGTrainer(cfg, tmp_path)
+    holds_before_the_end = trainer._buffer_in_last()
+    trainer.train()
+    trainer.logger.close()
+    return tmp_path, holds_before_the_end, trainer._buffer_in_last()
+
+
+def test_final_buffer_false_keeps_the_buffer_until_the_run_finishes(finished_without_buffer):
+    run_dir, before, after = finished_without_buffer
+    assert before and not after
+    assert load_checkpoint(run_dir / "checkpoints" / "last.pt")["replay"] is None
+
+
+def test_a_finished_bufferless_run_resumes_as_finished_and_refuses_extension(finished_without_buffer):
+    run_dir, _, _ = finished_without_buffer
+    cfg, payload = _resume(run_dir, "train.episodes=40")  # nothing left to train: no buffer needed
+    assert payload["counters"]["episodes"] == 40 and cfg.train.episodes == 40
+    with pytest.raises(ValueError, match="finished with train.final_buffer=false"):
+        _resume(run_dir, "train.episodes=80")

@@ -49,3 +49,13 @@ def test_slurm_preset_composes(compose_config):
         cfg = compose(config_name="config", overrides=["hydra/launcher=slurm"], return_hydra_config=True)
     GlobalHydra.instance().clear()
     assert cfg.hydra.launcher.cpus_per_task == 2 and "SlurmLauncher" in cfg.hydra.launcher._target_
+
+
+def test_a_sweep_launched_again_skips_runs_that_finished_without_their_buffer(tmp_path):
+    command = ["-m", *TINY, "seed=0,1", f"hydra.sweep.dir={tmp_path}"]
+    run_cli("flock_torchrl.train", *command, "train.final_buffer=false")
+    lasts = sorted(tmp_path.glob("*/checkpoints/last.pt"))
+    assert len(lasts) == 2 and all(torch.load(p, weights_only=True)["replay"] is None for p in lasts)
+    before = {path: path.read_bytes() for path in tmp_path.glob("*/checkpoints/*.pt")}
+    run_cli("flock_torchrl.train", *command)  # final_buffer is logistics: the same run directories, left as they are
+    assert {path: path.read_bytes() for path in tmp_path.glob("*/checkpoints/*.pt")} == before
