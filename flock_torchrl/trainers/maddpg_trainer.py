@@ -353,7 +353,7 @@ class MADDPGTrainer:
         """``checkpoints/last.pt`` alone, at the top of the loop (where a periodic checkpoint leaves it): a stop."""
         with self.timer("checkpoint"):
             self.logger.flush()
-            return save_checkpoint(trainer_state(self, with_buffer=self.cfg.train.save_buffer),
+            return save_checkpoint(trainer_state(self, with_buffer=self._buffer_in_last()),
                                    self.run_dir / "checkpoints" / "last.pt")
 
     def _progress_fields(self) -> dict[str, str]:
